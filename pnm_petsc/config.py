@@ -85,6 +85,8 @@ _SPEC = {
     "stop": ("stop", 0, 0, "", "percolation", "when to stop, X > 0"),
     "couple_rtol": ("real", 0, 1, "()", "1e-6", "coupling tolerance on max |dr| / rbar"),
     "couple_max_it": ("int", 1, _INF, "[]", "100", "coupling iterations per step"),
+    "couple_extrapolate": ("bool", 0, 0, "", "true",
+                           "stop coupling when the extrapolated remaining |dr| is converged"),
     "haines_drop": ("real", 0, 1, "()", "0.05", "relative P_inj fall counted as Haines jump"),
     "k_stab": ("real", 0, _INF, "()", "1e-6 K(h0)", "Jacobian stabilisation stiffness (N/m)"),
     "snapshot_pv": ("real", 0, _INF, "[)", "0.05", "PV between snapshots, 0: none"),
@@ -241,6 +243,7 @@ class Config:
     stop: str = "percolation"
     couple_rtol: float = 1e-6
     couple_max_it: int = 100
+    couple_extrapolate: bool = True
     haines_drop: float = 0.05
     k_stab: float | None = None
     snapshot_pv: float = 0.05

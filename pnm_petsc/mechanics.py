@@ -4,9 +4,10 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from .assembly import StencilMatrix
 from .errors import ConvergenceError, PhysicsError
 from .lattice import grid_view
-from .physics import hertz_force, hertz_stiffness, radius_from_contraction
+from .physics import hertz_force, hertz_force_stiffness, hertz_stiffness, radius_from_contraction
 
 
 class MechanicsProblem:
@@ -31,18 +32,11 @@ class MechanicsProblem:
         self.u.set(0.0)
         self._F = da.createGlobalVec()
         self._uloc = da.createLocalVec()
-        # Axial springs couple a dof only to the same dof of its two axis neighbours: 3 entries
-        # a row (da.createMatrix would store 10, mostly zeros, and factor them all).
-        n_own = 2 * lattice.nnx * lattice.nny
-        self.J = PETSc.Mat().createAIJ(size=((n_own, None), (n_own, None)), nnz=(3, 2), bsize=2,
-                                       comm=lattice.comm)
-        lgmap = da.getLGMap()
-        self.J.setLGMap(lgmap, lgmap)
-        self.J.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
-        self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
         self.K0 = float(hertz_stiffness(cfg.h0, cfg.E_star, cfg.a))
         self.F0 = float(hertz_force(cfg.h0, cfg.E_star, cfg.a))
         self.force = np.zeros((2, lattice.nnx, lattice.nny))
+        self._cache_u = self._cache = None
+        self._jac_vals = np.zeros((2, 3, lattice.nnx, lattice.nny))
 
         Nx, Ny = lattice.Nx, lattice.Ny
         I, J = lattice.NI, lattice.NJ
@@ -70,8 +64,21 @@ class MechanicsProblem:
             c[1:, self.fixed] = -1
             rows.append((2 * node + d).ravel(order="F"))
             cols.append(c.reshape(3, -1, order="F").T)
-        self._rows = np.concatenate(rows).astype(PETSc.IntType)[:, None]
-        self._cols = np.concatenate(cols).astype(PETSc.IntType)
+        n_own = 2 * lattice.nnx * lattice.nny
+
+        # Axial springs couple a dof only to the same dof of its two axis neighbours: 3 entries
+        # a row (da.createMatrix would store 10, mostly zeros, and factor them all).
+        def make_parallel():
+            J = PETSc.Mat().createAIJ(size=((n_own, None), (n_own, None)), nnz=(3, 2),
+                                      bsize=2, comm=lattice.comm)
+            J.setLGMap(da.getLGMap(), da.getLGMap())
+            return J
+
+        self._stencil = StencilMatrix(np.concatenate(rows)[:, None], np.concatenate(cols),
+                                      lattice.comm, make_parallel, block_size=2)
+        self.J = self._stencil.mat
+        self.J.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
 
         self.snes = PETSc.SNES().create(comm=lattice.comm)
         self.snes.setOptionsPrefix("mech_")
@@ -124,36 +131,41 @@ class MechanicsProblem:
         U[:, self._gfixed] = 0.0
         return U
 
-    def _residual(self, snes, X, F):
-        cfg = self.cfg
+    def _springs_at(self, X):
+        """``(H, F, K)`` of the four springs of every owned node (east, west, north, south).
+
+        SNES evaluates the Jacobian where it just evaluated the residual, and the radii are
+        read at the solution: the springs are computed once per displacement.
+        """
         U = self._local_u(X)
-        east, west, north, south = self._contractions(U)
-        with np.errstate(invalid="ignore"):
-            R = np.stack([
-                hertz_force(east, cfg.E_star, cfg.a) - hertz_force(west, cfg.E_star, cfg.a),
-                hertz_force(north, cfg.E_star, cfg.a) - hertz_force(south, cfg.E_star, cfg.a),
-            ]) - self.force
+        if self._cache_u is None or not np.array_equal(U, self._cache_u):
+            H = np.stack(self._contractions(U))
+            with np.errstate(invalid="ignore"):
+                F, K = hertz_force_stiffness(H, self.cfg.E_star, self.cfg.a)
+            # nan (no spring) carries no stiffness
+            self._cache_u, self._cache = U, (H, F, np.nan_to_num(K, nan=0.0))
+        return self._cache
+
+    def _residual(self, snes, X, F):
+        _, Fs, _ = self._springs_at(X)
+        R = np.stack([Fs[0] - Fs[1], Fs[2] - Fs[3]]) - self.force
         own = grid_view(X.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny)
         R[:, self.fixed] = self.K0 * own[:, self.fixed]
         grid_view(F.getArray(), 2, self.lat.nnx, self.lat.nny)[...] = R
 
     def _jacobian(self, snes, X, J, P):
-        cfg = self.cfg
-        U = self._local_u(X)
-        east, west, north, south = self._contractions(U)
-        with np.errstate(invalid="ignore"):
-            # nan (no spring) compares false in the maximum inside: stiffness 0.
-            Ke, Kw, Kn, Ks = (np.where(np.isnan(h), 0.0, hertz_stiffness(h, cfg.E_star, cfg.a))
-                              for h in (east, west, north, south))
-        vals = []
-        for lo, hi in ((Kw, Ke), (Ks, Kn)):
-            # k_stab keeps a node whose two contacts on an axis are open nonsingular.
-            v = np.stack([lo + hi + cfg.k_stab, -lo, -hi])
-            v[0, self.fixed] = self.K0
-            v[1:, self.fixed] = 0.0
-            vals.append(v.reshape(3, -1, order="F").T)
-        P.setValuesLocalRCV(self._rows, self._cols, np.concatenate(vals))
-        P.assemble()
+        _, _, K = self._springs_at(X)
+        V = self._jac_vals
+        lo, hi = K[1::2], K[0::2]  # west/south and east/north of the x and y rows
+        # k_stab keeps a node whose two contacts on an axis are open nonsingular.
+        np.add(lo, hi, out=V[:, 0])
+        V[:, 0] += self.cfg.k_stab
+        np.negative(lo, out=V[:, 1])
+        np.negative(hi, out=V[:, 2])
+        V[:, 0, self.fixed] = self.K0
+        V[:, 1:, self.fixed] = 0.0
+        # rows d * N + i + nnx j (see __init__), entries (centre, lo, hi)
+        self._stencil.set_values(V.transpose(0, 3, 2, 1).reshape(-1, 3))
         if J != P:
             J.assemble()
 
@@ -197,9 +209,8 @@ class MechanicsProblem:
 
         Entries of edges that do not exist are ``nan``.
         """
-        U = self._local_u(self.u)
-        east, _, north, _ = self._contractions(U)
-        return np.stack([east, north])
+        H = self._springs_at(self.u)[0]
+        return H[0::2].copy()
 
     def radii(self, r0):
         """Throat radii from the springs, with the physical-limit checks (collective).

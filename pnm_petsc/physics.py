@@ -140,6 +140,29 @@ def hertz_stiffness(h, E_star, a):
     return 2.0 * E_star * np.sqrt(0.5 * a * hp)
 
 
+def hertz_force_stiffness(h, E_star, a):
+    """:func:`hertz_force` and :func:`hertz_stiffness` together, with one square root.
+
+    Parameters
+    ----------
+    h : array_like
+        Contraction (m); ``nan`` (no spring) gives ``nan``.
+    E_star : float
+        Effective modulus (Pa).
+    a : float
+        Particle radius (m).
+
+    Returns
+    -------
+    F, K : ndarray
+        Force (N) and tangent stiffness (N/m).
+    """
+    hp = np.maximum(np.asarray(h, dtype=float), 0.0)
+    K = 2.0 * E_star * np.sqrt(0.5 * a * hp)
+    # F = (4/3) E* sqrt(a/2) h^(3/2) = (2/3) K h
+    return (2.0 / 3.0) * K * hp, K
+
+
 def radius_from_contraction(r0, h, h0, a):
     """Throat radius from its spring, the exact integral of the publication's Eq. 6.
 

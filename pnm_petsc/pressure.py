@@ -13,6 +13,7 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from .assembly import StencilMatrix
 from .errors import ConvergenceError, PhysicsError
 from .lattice import Lattice, grid_view
 from .physics import conductance, effective_viscosity, entry_pressure
@@ -21,10 +22,19 @@ from .physics import conductance, effective_viscosity, entry_pressure
 FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED = 0, 1, 2, 3, 4
 OUTSIDE = -1
 
-#: Serial networks up to this size factor the matrix (Cholesky, nested dissection) and use
-#: the lagged factor as CG preconditioner: 2-5 iterations a solve, 4x faster than AMG at
-#: 80 x 80 here. Larger or parallel runs use GAMG (faster than BoomerAMG once lagged).
+#: Networks up to this size factor the matrix (Cholesky, nested dissection) and use the
+#: lagged factor as CG preconditioner: 2-8 iterations a solve, 4x faster than AMG at 80 x 80
+#: here. In parallel the factor is PETSc's redundant one: at this size the whole matrix is
+#: no bigger than an AMG coarse grid (which GAMG also solves redundantly), and 2 ranks ran
+#: the pressure 1.7x faster with it than with GAMG. Larger networks use GAMG (faster than
+#: BoomerAMG once lagged).
 DIRECT_MAX_PORES = 160 * 160
+
+#: The redundant solve of small parallel networks: the serial default, on every rank.
+REDUNDANT_DEFAULTS = {
+    "redundant_pc_type": "cholesky",
+    "redundant_pc_factor_mat_ordering_type": "nd",
+}
 
 #: With ``-pressure_pc_type hypre``: the fastest BoomerAMG setup on this machine
 #: (../shared/PETSC-NOTES.md).
@@ -75,22 +85,24 @@ class PressureProblem:
     def __init__(self, lattice, cfg):
         self.lat, self.cfg = lattice, cfg
         da = lattice.pore_da
-        self.A = da.createMatrix()
+        self._stencil = StencilMatrix(lattice.local_rows[:, None], lattice.local_cols,
+                                      lattice.comm, da.createMatrix)
+        self.A = self._stencil.mat
         self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
         self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
         self.A.setOption(PETSc.Mat.Option.SPD, True)
         self.b_phi, self.b_psi = da.createGlobalVec(), da.createGlobalVec()
+        self.b_p, self.x_p = da.createGlobalVec(), da.createGlobalVec()
         self.phi, self.psi = da.createGlobalVec(), da.createGlobalVec()
         self.phi.set(0.0)
         self.psi.set(0.0)
-        self._rows = lattice.local_rows[:, None]
-        self._cols = lattice.local_cols
         shape4 = (4, lattice.nx, lattice.ny)
         self.active = np.zeros(shape4, dtype=bool)
         # Conductance scale of the assembled (dimensionless) matrix.
         self.g_ref = 4.0 * float(conductance(cfg.rbar, max(cfg.mu_in, cfg.mu_def), 2 * cfg.a))
         self.ksp = self._make_ksp()
         self._dirty = True
+        self._phi_current = False
         self.kind = None
         self.pc_lag = True
         self.pc_lag_factor = 2.0
@@ -103,18 +115,25 @@ class PressureProblem:
         ksp.setOptionsPrefix("pressure_")
         ksp.setOperators(self.A)
         ksp.setType(PETSc.KSP.Type.CG)
+        # The true residual is the flux imbalance of the pores: test that, not the
+        # preconditioned one (same iterations here, 100x better conservation at small q).
+        ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
         # A warm start from a quite different right-hand side is no divergence: no dtol.
         ksp.setTolerances(rtol=1e-10, atol=1e-300, divtol=1e300, max_it=2000)
         ksp.setInitialGuessNonzero(True)
         pc = ksp.getPC()
-        if self.lat.mpi.size == 1 and self.cfg.Nx * self.cfg.Ny <= DIRECT_MAX_PORES:
+        small = self.cfg.Nx * self.cfg.Ny <= DIRECT_MAX_PORES
+        if small and self.lat.mpi.size == 1:
             pc.setType(PETSc.PC.Type.CHOLESKY)
             pc.setFactorOrdering(PETSc.Mat.OrderingType.ND)
+        elif small:
+            pc.setType(PETSc.PC.Type.REDUNDANT)
         else:
             pc.setType(PETSc.PC.Type.GAMG)
         ksp.setFromOptions()
         defaults = {PETSc.PC.Type.HYPRE: HYPRE_DEFAULTS,
-                    PETSc.PC.Type.GAMG: GAMG_DEFAULTS}.get(pc.getType())
+                    PETSc.PC.Type.GAMG: GAMG_DEFAULTS,
+                    PETSc.PC.Type.REDUNDANT: REDUNDANT_DEFAULTS}.get(pc.getType())
         if defaults:
             # Sub-solver defaults have no setter: insert them unless the user gave them.
             opts = PETSc.Options("pressure_")
@@ -171,7 +190,8 @@ class PressureProblem:
         self._need_setup = True
 
     # ------------------------------------------------------------------ linear problems
-    def _assemble_and_solve(self):
+    def _assemble(self):
+        """Matrix and the two right-hand sides of ``phi`` (unit ``P_inj``) and ``psi``."""
         # Scaled by g_ref: entries O(1) keep factorizations clear of their zero-pivot test.
         g, kc, kn = self.g / self.g_ref, self.kc[0], self.kn
         cond = self.plain | self.outlet | (self.meniscus & self.active)
@@ -179,9 +199,7 @@ class PressureProblem:
         gc = np.where(cond & free[None], g, 0.0)
         diag = np.where(free, gc.sum(axis=0), 1.0)
         off = np.where(self.nb_free, -gc, 0.0)
-        vals = np.concatenate([diag[None], off]).reshape(5, -1, order="F").T
-        self.A.setValuesLocalRCV(self._rows, self._cols, np.ascontiguousarray(vals))
-        self.A.assemble()
+        self._stencil.set_values(np.concatenate([diag[None], off]).reshape(5, -1, order="F").T)
 
         to_inj = np.where(kn == HELD_INJ, gc, 0.0).sum(axis=0)
         rhs_phi = np.where(free, to_inj, 1.0 * (kc == HELD_INJ))
@@ -192,65 +210,74 @@ class PressureProblem:
         nx, ny = self.lat.nx, self.lat.ny
         grid_view(self.b_phi.getArray(), 1, nx, ny)[...] = rhs_phi
         grid_view(self.b_psi.getArray(), 1, nx, ny)[...] = rhs_psi
-        its = self._solve_pair()
+        self._dirty = False
+        self._phi_current = False
+
+    def _solve_p(self, P):
+        """Pressures ``p`` at injection pressure ``P`` for the assembled set: one solve."""
+        self.b_p.waxpy(P, self.b_phi, self.b_psi)
+        self.x_p.waxpy(P, self.phi, self.psi)  # the last solution, as the warm start
+        self._ksp_solve(self.b_p, self.x_p, "p")
+        self.p_f = self.lat.pore_ghosts(self.x_p)
+        self._p_at = P
+
+    def _solve_phi(self):
+        """``phi`` for the converged set, and ``psi = p - P phi`` from the same ``p``."""
+        self._ksp_solve(self.b_phi, self.phi, "phi")
+        self.psi.waxpy(-self._p_at, self.phi, self.x_p)
         self.phi_f = self.lat.pore_ghosts(self.phi)
         self.psi_f = self.lat.pore_ghosts(self.psi)
-        self._dirty = False
-        self._ksp_its += its
-        self._solves += 2
+        self._phi_current = True
 
-    def _solve_pair(self):
-        """Solve for phi and psi with one preconditioner, lagged across assemblies.
+    def _ksp_solve(self, b, x, name):
+        """One CG solve with the preconditioner lagged across assemblies.
 
-        Between assemblies only a few throats change, so the AMG hierarchy of an earlier
-        matrix stays a good preconditioner; it is rebuilt when the iteration count grows past
-        ``pc_lag_factor`` times the count right after the last rebuild (or on failure).
+        Between assemblies only a few throats change, so the factor (or AMG hierarchy) of an
+        earlier matrix stays a good preconditioner; it is rebuilt when the iteration count
+        grows past ``pc_lag_factor`` times the count right after the last rebuild (or on
+        failure).
         """
+        if b.norm(PETSc.NormType.INFINITY) == 0.0:
+            x.set(0.0)
+            return
         pc = self.ksp.getPC()
         fresh = self._need_setup or not self.pc_lag
         pc.setReusePreconditioner(not fresh)
-        its = 0
-        for b, x, name in ((self.b_phi, self.phi, "phi"), (self.b_psi, self.psi, "psi")):
-            if b.norm(PETSc.NormType.INFINITY) == 0.0:
-                x.set(0.0)  # psi without capillary sources or trapped pressures
-                continue
+        self.ksp.solve(b, x)
+        reason = self.ksp.getConvergedReason()
+        n = its = self.ksp.getIterationNumber()
+        if reason < 0 and not fresh:
+            # A lagged preconditioner gave up: rebuild it and solve again.
+            pc.setReusePreconditioner(False)
+            fresh = True
             self.ksp.solve(b, x)
             reason = self.ksp.getConvergedReason()
             n = self.ksp.getIterationNumber()
             its += n
-            if reason < 0 and not fresh:
-                # A lagged preconditioner gave up: rebuild it and solve again.
-                pc.setReusePreconditioner(False)
-                fresh = True
-                self.ksp.solve(b, x)
-                reason = self.ksp.getConvergedReason()
-                n = self.ksp.getIterationNumber()
-                its += n
-            if reason < 0:
-                raise ConvergenceError(
-                    "pressure KSP", reason, n,
-                    f"{name} solve, residual {self.ksp.getResidualNorm():.3e}")
-            if name == "phi":
-                if fresh:
-                    self._base_its = max(n, 1)
-                    self._setups += 1
-                # A lagged factorization (base 1) may take a few iterations more before a
-                # new one pays off; an AMG hierarchy about twice its fresh count.
-                self._need_setup = n > self.pc_lag_factor * self._base_its + 6
-            pc.setReusePreconditioner(True)
-        return its
+        pc.setReusePreconditioner(True)
+        self._ksp_its += its
+        self._solves += 1
+        if reason < 0:
+            raise ConvergenceError("pressure KSP", reason, n,
+                                   f"{name} solve, residual {self.ksp.getResidualNorm():.3e}")
+        if fresh:
+            self._base_its = max(n, 1)
+            self._setups += 1
+        # A lagged factorization (base 1) may take a few iterations more before a new one
+        # pays off; an AMG hierarchy about twice its fresh count.
+        self._need_setup = n > self.pc_lag_factor * self._base_its + 6
 
     def _differences(self):
         """``(dphi, dpsi)`` across every throat from the invaded to the other side."""
-        c, n = Lattice.center, Lattice.neighbours
-        dphi = c(self.phi_f)[None] - n(self.phi_f)
-        dpsi = c(self.psi_f)[None] - n(self.psi_f)
-        sign = np.where(self.inv_c, 1.0, -1.0)
-        return sign * dphi, sign * dpsi
+        return self._across(self.phi_f), self._across(self.psi_f)
 
-    def _update_set(self, P):
-        dphi, dpsi = self._differences()
-        drive = P * dphi + dpsi - self.Pc
+    def _across(self, f):
+        """Difference of a pore frame across every throat, from the invaded side."""
+        d = Lattice.center(f)[None] - Lattice.neighbours(f)
+        return np.where(self.inv_c, d, -d)
+
+    def _update_set(self, drive_dp):
+        drive = drive_dp - self.Pc
         band = SET_BAND * self.Pc
         new = np.where(drive > band, True, np.where(drive < -band, False, self.active))
         new &= self.meniscus
@@ -259,15 +286,29 @@ class PressureProblem:
         return changed
 
     def _converge_set(self, P):
+        """Iterate the flowing set to its fixed point at ``P``; ``phi, psi`` are then current.
+
+        Each set iteration needs only ``p`` at this ``P`` (one solve); ``phi`` is solved once
+        the set has settled and ``psi`` follows from ``p`` (one solve more), so a set that
+        settles after ``k`` assemblies costs ``k + 1`` solves rather than ``2 k``.
+        """
         for _ in range(500):
             if self._dirty:
-                self._assemble_and_solve()
+                self._assemble()
+                self._solve_p(P)
             self._set_its += 1
-            if self._update_set(P) == 0:
-                return
+            if self._phi_current:
+                dp = P * self._across(self.phi_f) + self._across(self.psi_f)
+            else:
+                dp = self._across(self.p_f)  # p was solved at this P
+            if self._update_set(dp) == 0:
+                break
             self._dirty = True
-        raise ConvergenceError("meniscus active set", "cycling", self._set_its,
-                               f"P_inj = {P:.6g} Pa")
+        else:
+            raise ConvergenceError("meniscus active set", "cycling", self._set_its,
+                                   f"P_inj = {P:.6g} Pa")
+        if not self._phi_current:
+            self._solve_phi()
 
     def _flow(self):
         """``(Q1, Qpsi)``: flow out of the pores held at ``P_inj`` for unit and zero ``P_inj``."""
@@ -371,5 +412,6 @@ class PressureProblem:
 
     def destroy(self):
         """Free the PETSc objects."""
-        for obj in (self.ksp, self.A, self.b_phi, self.b_psi, self.phi, self.psi):
+        for obj in (self.ksp, self.A, self.b_phi, self.b_psi, self.phi, self.psi,
+                    self.b_p, self.x_p):
             obj.destroy()

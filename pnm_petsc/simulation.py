@@ -30,6 +30,28 @@ PC_REFRESH_STEPS = 10
 FILL_TIE = 1e-9
 
 
+def remaining_change(previous, last, rho_max=0.5):
+    """Extrapolated distance to the fixed point of a linearly converging iteration.
+
+    Parameters
+    ----------
+    previous, last : float
+        The last two step sizes ``c_(k-1)``, ``c_k``.
+    rho_max : float
+        Observed rates above this are not trusted (``inf`` is returned).
+
+    Returns
+    -------
+    float
+        ``c_k rho / (1 - rho)`` with ``rho = c_k / c_(k-1)``, the geometric-series bound
+        on the change still to come; ``inf`` when the rate is unknown or too slow.
+    """
+    if not np.isfinite(previous) or previous <= 0.0:
+        return np.inf
+    rho = last / previous
+    return last * rho / (1.0 - rho) if rho <= rho_max else np.inf
+
+
 @dataclass
 class RunRecord:
     """Scalars collected during a run (identical on every rank)."""
@@ -117,6 +139,12 @@ class Simulation:
     def couple(self):
         """The staggered loop of section 7 at the current state.
 
+        The loop contracts linearly (by about 1e-3 per iteration in case A). With
+        ``couple_extrapolate`` it also stops once the observed rate ``rho = c_k / c_(k-1)``
+        of the radius changes ``c`` predicts the remaining change to the fixed point,
+        ``c_k rho / (1 - rho)``, below ``couple_rtol``: the iteration that would only confirm
+        convergence is skipped, and the radii stay within ``couple_rtol`` of the full loop's.
+
         Returns
         -------
         res : PressureResult
@@ -127,6 +155,7 @@ class Simulation:
         cfg = self.cfg
         prev = self.pressure.active.copy()
         ksp = snes = 0
+        change_prev = np.inf
         for k in range(1, cfg.couple_max_it + 1):
             self.pressure.set_radii(self.r_vec)
             res = self.pressure.solve(self.P_inj, self.percolated)
@@ -143,8 +172,11 @@ class Simulation:
             change = self.lat.mpi.allreduce(
                 float(np.max(np.abs(r_new - self.r), initial=0.0)), op=MPI.MAX) / cfg.rbar
             self.set_radii(r_new)
-            if change < cfg.couple_rtol and not set_changed:
+            if not set_changed and (change < cfg.couple_rtol or (
+                    cfg.couple_extrapolate and remaining_change(change_prev, change)
+                    < cfg.couple_rtol)):
                 return res, k, ksp, snes
+            change_prev = change
         self.record.couple_maxed += 1
         if self.lat.mpi.rank == 0:
             warnings.warn(f"step {self.step}: coupling loop hit couple_max_it = "
