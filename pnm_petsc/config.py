@@ -86,7 +86,7 @@ _SPEC = {
     "couple_rtol": ("real", 0, 1, "()", "1e-6", "coupling tolerance on max |dr| / rbar"),
     "couple_max_it": ("int", 1, _INF, "[]", "100", "coupling iterations per step"),
     "couple_extrapolate": ("bool", 0, 0, "", "true",
-                           "stop coupling when the extrapolated remaining |dr| is converged"),
+                           "skip a mechanics solve whose predicted |dr| is converged"),
     "haines_drop": ("real", 0, 1, "()", "0.05", "relative P_inj fall counted as Haines jump"),
     "k_stab": ("real", 0, _INF, "()", "1e-6 K(h0)", "Jacobian stabilisation stiffness (N/m)"),
     "snapshot_pv": ("real", 0, _INF, "[)", "0.05", "PV between snapshots, 0: none"),

@@ -49,6 +49,13 @@ HYPRE_DEFAULTS = {
 #: first hierarchy is new) continues exactly like the uninterrupted run.
 GAMG_DEFAULTS = {"pc_gamg_reuse_interpolation": "false"}
 
+#: Extra CG iterations (over the count right after a rebuild) that a lagged preconditioner
+#: may cost before it is rebuilt. Factors: 5 (case A, 500 steps, pressure KSP time 4.2 s
+#: with 5, 4.6 s with 10 or 20, 5.0 s with 40); an AMG setup costs about 20 iterations of
+#: its solve (../shared/PETSC-NOTES.md).
+PC_LAG_BUDGET = {"cholesky": 5, "redundant": 5, "lu": 5}
+PC_LAG_BUDGET_AMG = 20
+
 SET_BAND = 1e-9  # relative activity band of a meniscus (MODEL.md section 4)
 Q_RTOL = 1e-10  # flow-rate tolerance (MODEL.md section 5)
 SEAL_BUMP = 1e-8  # how far past the weakest entry pressure a sealed cluster is pumped
@@ -104,10 +111,15 @@ class PressureProblem:
         self._dirty = True
         self._phi_current = False
         self.kind = None
-        self.pc_lag = True
-        self.pc_lag_factor = 2.0
+        opts = PETSc.Options("pressure_")
+        #: ``-pressure_pc_lag_budget N``: rebuild the preconditioner when the extra CG
+        #: iterations since its last build exceed N (0: at every assembly).
+        default = PC_LAG_BUDGET.get(self.ksp.getPC().getType(), PC_LAG_BUDGET_AMG)
+        self.pc_lag_budget = opts.getInt("pc_lag_budget", default)
+        self.pc_lag = self.pc_lag_budget > 0
         self._need_setup = True
         self._base_its = 1
+        self._excess_its = 0
         self._setups = 0
 
     def _make_ksp(self):
@@ -233,9 +245,8 @@ class PressureProblem:
         """One CG solve with the preconditioner lagged across assemblies.
 
         Between assemblies only a few throats change, so the factor (or AMG hierarchy) of an
-        earlier matrix stays a good preconditioner; it is rebuilt when the iteration count
-        grows past ``pc_lag_factor`` times the count right after the last rebuild (or on
-        failure).
+        earlier matrix stays a good preconditioner; it is rebuilt once the iterations it
+        lost since its last build exceed ``pc_lag_budget`` (or when it fails).
         """
         if b.norm(PETSc.NormType.INFINITY) == 0.0:
             x.set(0.0)
@@ -262,10 +273,13 @@ class PressureProblem:
                                    f"{name} solve, residual {self.ksp.getResidualNorm():.3e}")
         if fresh:
             self._base_its = max(n, 1)
+            self._excess_its = 0
             self._setups += 1
-        # A lagged factorization (base 1) may take a few iterations more before a new one
-        # pays off; an AMG hierarchy about twice its fresh count.
-        self._need_setup = n > self.pc_lag_factor * self._base_its + 6
+        else:
+            self._excess_its += max(n - self._base_its, 0)
+        # Rebuild once the iterations lost to the old preconditioner add up to about what a
+        # rebuild costs (counted in iterations, so that the decision is deterministic).
+        self._need_setup = self._excess_its > self.pc_lag_budget
 
     def _differences(self):
         """``(dphi, dpsi)`` across every throat from the invaded to the other side."""

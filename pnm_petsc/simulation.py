@@ -30,26 +30,29 @@ PC_REFRESH_STEPS = 10
 FILL_TIE = 1e-9
 
 
-def remaining_change(previous, last, rho_max=0.5):
-    """Extrapolated distance to the fixed point of a linearly converging iteration.
+def predicted_change(change, dp_before, dp_now):
+    """Radius change a mechanics solve would make, from the last one and the pressures.
 
     Parameters
     ----------
-    previous, last : float
-        The last two step sizes ``c_(k-1)``, ``c_k``.
-    rho_max : float
-        Observed rates above this are not trusted (``inf`` is returned).
+    change : float
+        Radius change (``max |dr| / rbar``) made by the last mechanics solve.
+    dp_before : float
+        Pressure change (``max |dp|``) that drove it.
+    dp_now : float
+        Pressure change since that solve.
 
     Returns
     -------
     float
-        ``c_k rho / (1 - rho)`` with ``rho = c_k / c_(k-1)``, the geometric-series bound
-        on the change still to come; ``inf`` when the rate is unknown or too slow.
+        ``change * dp_now / dp_before`` (0 when nothing changed, ``inf`` when the last
+        change had no pressure change to scale by).
     """
-    if not np.isfinite(previous) or previous <= 0.0:
+    if dp_now == 0.0:
+        return 0.0
+    if dp_before <= 0.0 or not np.isfinite(dp_before):
         return np.inf
-    rho = last / previous
-    return last * rho / (1.0 - rho) if rho <= rho_max else np.inf
+    return change * dp_now / dp_before
 
 
 @dataclass
@@ -139,11 +142,14 @@ class Simulation:
     def couple(self):
         """The staggered loop of section 7 at the current state.
 
-        The loop contracts linearly (by about 1e-3 per iteration in case A). With
-        ``couple_extrapolate`` it also stops once the observed rate ``rho = c_k / c_(k-1)``
-        of the radius changes ``c`` predicts the remaining change to the fixed point,
-        ``c_k rho / (1 - rho)``, below ``couple_rtol``: the iteration that would only confirm
-        convergence is skipped, and the radii stay within ``couple_rtol`` of the full loop's.
+        With ``couple_extrapolate`` a mechanics solve that cannot matter is skipped: from
+        the third iteration on, the radius change it would make is estimated from the last
+        one, scaled by the ratio of the pressure changes that drive them,
+        ``c_k ~ c_(k-1) |p_k - p_(k-1)| / |p_(k-1) - p_(k-2)|`` (the solid responds
+        linearly to such small changes). When that estimate is below ``couple_rtol`` (and the
+        set did not change) the loop stops with the pressures just solved on radii that are
+        within the tolerance of their own update: the confirming mechanics solve of the
+        literal test is saved, and the result differs from it by less than ``couple_rtol``.
 
         Returns
         -------
@@ -152,10 +158,10 @@ class Simulation:
             Coupling iterations.
         ksp_its, snes_its : int
         """
-        cfg = self.cfg
+        cfg, mpi = self.cfg, self.lat.mpi
         prev = self.pressure.active.copy()
         ksp = snes = 0
-        change_prev = np.inf
+        p_last = dp_last = change = None
         for k in range(1, cfg.couple_max_it + 1):
             self.pressure.set_radii(self.r_vec)
             res = self.pressure.solve(self.P_inj, self.percolated)
@@ -163,22 +169,26 @@ class Simulation:
             ksp += res.ksp_its
             if self.mech is None:
                 return res, k, ksp, snes
-            set_changed = self.lat.mpi.allreduce(bool((self.pressure.active != prev).any()),
-                                                 op=MPI.LOR)
+            set_changed = mpi.allreduce(bool((self.pressure.active != prev).any()), op=MPI.LOR)
             prev = self.pressure.active.copy()
+            dp = None
+            if p_last is not None:
+                dp = mpi.allreduce(float(np.max(np.abs(res.p - p_last), initial=0.0)),
+                                   op=MPI.MAX)
+                if (cfg.couple_extrapolate and not set_changed and dp_last is not None
+                        and predicted_change(change, dp_last, dp) < cfg.couple_rtol):
+                    return res, k, ksp, snes
+            p_last, dp_last = res.p, dp
             self.mech.set_pressure(self.lat.pore_values_ghosts(res.p, box=True))
             snes += self.mech.solve()
             r_new, self.h = self.mech.radii(self.r0)
-            change = self.lat.mpi.allreduce(
+            change = mpi.allreduce(
                 float(np.max(np.abs(r_new - self.r), initial=0.0)), op=MPI.MAX) / cfg.rbar
             self.set_radii(r_new)
-            if not set_changed and (change < cfg.couple_rtol or (
-                    cfg.couple_extrapolate and remaining_change(change_prev, change)
-                    < cfg.couple_rtol)):
+            if change < cfg.couple_rtol and not set_changed:
                 return res, k, ksp, snes
-            change_prev = change
         self.record.couple_maxed += 1
-        if self.lat.mpi.rank == 0:
+        if mpi.rank == 0:
             warnings.warn(f"step {self.step}: coupling loop hit couple_max_it = "
                           f"{cfg.couple_max_it} (radius change {change:.2e} rbar)",
                           stacklevel=2)

@@ -1,0 +1,97 @@
+"""The per-step shortcuts of issue #6 give the answer of the full computation.
+
+Each shortcut is checked against the path it replaces: in-place CSR values against
+``setValuesLocalRCV``, the skipped confirming mechanics solve against the literal MODEL.md test,
+the lagged preconditioner against one rebuilt at every assembly, and the one-solve set
+iteration against the conservation and rate it must keep.
+"""
+
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from pnm_petsc.assembly import StencilMatrix
+from pnm_petsc.config import Config
+from pnm_petsc.lattice import Lattice
+from pnm_petsc.simulation import Simulation, predicted_change
+
+
+def test_predicted_change_scales_with_the_pressure_change():
+    assert predicted_change(2e-6, 1.0, 1e-3) == pytest.approx(2e-9)
+    assert predicted_change(2e-6, 1.0, 0.0) == 0.0  # nothing moved: nothing to solve
+    assert predicted_change(2e-6, 0.0, 1e-3) == np.inf  # no response to scale
+
+
+def _pattern_values(lat, rng):
+    vals = rng.standard_normal(lat.local_cols.shape)
+    return np.where(lat.local_cols >= 0, vals, 0.0)
+
+
+def test_in_place_csr_equals_setvalues():
+    lat = Lattice(10, 8, PETSc.COMM_SELF)
+    rows, cols = lat.local_rows[:, None], lat.local_cols
+    fast = StencilMatrix(rows, cols, lat.comm, lat.pore_da.createMatrix)
+    slow = StencilMatrix(rows, cols, lat.comm, lat.pore_da.createMatrix, in_place=False)
+    assert fast.shares_values and not slow.shares_values
+    rng = np.random.default_rng(1)
+    for _ in range(3):  # rewritten values, not only the first ones, must reach PETSc
+        vals = _pattern_values(lat, rng)
+        fast.set_values(vals)
+        slow.set_values(vals)
+        x = fast.mat.createVecRight()
+        x.setArray(rng.standard_normal(x.getSize()))
+        y1, y2 = fast.mat.createVecLeft(), slow.mat.createVecLeft()
+        fast.mat.mult(x, y1)
+        slow.mat.mult(x, y2)
+        np.testing.assert_allclose(y1.getArray(), y2.getArray(), rtol=0, atol=1e-14)
+    lat.destroy()
+
+
+def _run(**kw):
+    base = dict(Nx=16, Ny=16, lam=0.3, seed=3)
+    base.update(kw)
+    sim = Simulation(Config.from_dict(base), PETSc.COMM_WORLD)
+    summary = sim.run()
+    ser = {k: np.asarray(v) for k, v in sim.record.series.items()}
+    return sim, summary, ser
+
+
+@pytest.fixture(scope="module")
+def literal_and_extrapolated():
+    return _run(couple_extrapolate=False), _run()
+
+
+def test_skipped_mechanics_solves(literal_and_extrapolated):
+    (_, _, lit), (_, _, ext) = literal_and_extrapolated
+    # The same coupling iterations (pressure solves), fewer Newton solves of the solid.
+    np.testing.assert_array_equal(ext["coupling_its"], lit["coupling_its"])
+    assert np.all(ext["coupling_its"] >= 2)
+    assert ext["snes_its"].sum() < 0.85 * lit["snes_its"].sum()
+
+
+def test_extrapolated_coupling_stop_stays_within_tolerance(literal_and_extrapolated):
+    (sl, sum_l, lit), (se, sum_e, ext) = literal_and_extrapolated
+    assert sum_l["steps"] == sum_e["steps"]
+    np.testing.assert_array_equal(sl.kind, se.kind)  # the same pores, in the same steps
+    np.testing.assert_array_equal(np.isfinite(sl.t_invaded), np.isfinite(se.t_invaded))
+    # Radii agree to well within the coupling tolerance (couple_rtol = 1e-6 of rbar) ...
+    assert np.max(np.abs(sl.r - se.r)) <= 1e-7 * sl.cfg.rbar
+    # ... and pressures and times to what such a radius change moves them.
+    np.testing.assert_allclose(ext["P_inj"], lit["P_inj"], rtol=1e-6)
+    np.testing.assert_allclose(ext["t"], lit["t"], rtol=1e-6)
+    assert sum_e["S_p"] == pytest.approx(sum_l["S_p"], rel=1e-9)
+
+
+def test_lagged_preconditioner_gives_the_rebuilt_answer():
+    opts = PETSc.Options()
+    _, s_lag, lag = _run(Nx=12, Ny=12, max_steps=60)
+    opts["pressure_pc_lag_budget"] = 0
+    try:
+        sim, s_new, new = _run(Nx=12, Ny=12, max_steps=60)
+        assert not sim.pressure.pc_lag
+    finally:
+        opts.delValue("pressure_pc_lag_budget")
+    np.testing.assert_allclose(lag["P_inj"], new["P_inj"], rtol=1e-8)
+    np.testing.assert_allclose(lag["S"], new["S"], rtol=1e-10)
+    # The rebuilt one needs fewer CG iterations a solve: lagging really happened.
+    assert lag["ksp_its"].sum() > new["ksp_its"].sum()
