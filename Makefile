@@ -16,13 +16,15 @@ DEBIAN_PACKAGES := python3-petsc4py-real libpetsc-real-dev python3-mpi4py python
                    python3-scipy python3-numpy python3-matplotlib python3-venv python3-pip \
                    openmpi-bin shellcheck
 
-.PHONY: install system-packages venv test lint run bench clean help
+.PHONY: install system-packages venv test lint run bench verify clean help
 
 help:
 	@echo "make install   Debian packages (as root), a venv with system site packages, the package"
 	@echo "make test      the test suite (pytest, under 10 minutes on 2 cores)"
 	@echo "make run       the default case (case A, 80 x 80) on NP=$(NP) ranks"
 	@echo "make lint      ruff"
+	@echo "make bench     performance benchmark, 64^2 to 1024^2 (about 40 min; bench/RESULTS.md)"
+	@echo "make verify    verification report (under an hour; runs/verification/REPORT.md)"
 
 install: system-packages venv
 
@@ -55,6 +57,13 @@ lint:
 
 run:
 	$(MPIEXEC) -n $(NP) $(PY) -m pnm_petsc $(ARGS)
+
+# Not part of `make test`: long, and their figures depend on an idle machine.
+bench:
+	$(PY) bench/bench.py $(ARGS)
+
+verify:
+	$(MPIEXEC) -n $(NP) $(PY) -m pnm_petsc.verify $(ARGS)
 
 clean:
 	rm -rf runs/out .pytest_cache

@@ -1,0 +1,234 @@
+"""RESULTS.md: the benchmark's Markdown tables from the case results and their analysis."""
+
+from pathlib import Path
+
+from analysis import TOP, split_fractions
+
+
+def _f(x, fmt=".3g", none="-"):
+    return none if x is None else format(x, fmt)
+
+
+def _ms(x):
+    return "-" if x is None else f"{1e3 * x:.3g}"
+
+
+def _table(head, rows):
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(str(v) for v in r) + " |" for r in rows]
+    return lines + [""]
+
+
+def _header(info, cases):
+    s = info["settings"]
+    petsc = next((c["petsc"] for c in cases if "petsc" in c), "?")
+    return [
+        "# pnm_petsc benchmark", "",
+        f"`{info['command']}` on {info['host']} ({info['cpus']} CPUs, PETSc {petsc}), commit "
+        f"{info['commit'] or '?'}, started {info['start']}, {info.get('wall_s', 0):.0f} s "
+        f"wall. Load average at start {info['load_start'][0]:.2f}, at end "
+        f"{info.get('load_end', info['load_start'])[0]:.2f}"
+        + (" (other processes competed for the cores: times are inflated, 2-rank ones most)."
+           if max(info["load_start"][0], info.get("load_end", [0])[0]) > 0.5 else "."), "",
+        f"Case A physics, coupled. `fill_batch = max(1, pores // {s['fill_pores']})`; step cap "
+        f"{s['max_steps_large']} at the largest size, growing as 1/pores below it; sizes "
+        f"whose cap would reach {s['full_limit']} steps run to percolation; a case steps "
+        f"for at most {s['case_budget']:g} s and 3/4 of its share of what is left of the "
+        f"{s['total_budget']:g} s total budget. Times per step are wall seconds of "
+        "`sim.advance()` (slowest rank). PETSc options: "
+        f"`{s['petsc_opts'] or '(none)'}`.", ""]
+
+
+def _main_table(cases, a):
+    rows = []
+    for c in cases:
+        if c["kind"] != "main":
+            continue
+        if "error" in c:
+            rows.append([f"{c['nx']}x{c['ny']}", c["ranks"], c["fill_batch"],
+                         f"FAILED: {c['error']}"] + [""] * 10)
+            continue
+        pc = a["per_case"][c["name"]]
+        p, st = pc["percolation"], c["step_stats"]
+        if not p["extrapolated"]:
+            tp, steps_p = f"{p['T_p']:.4g}", str(c["steps"])
+        elif p["T_p"] is None:
+            tp, steps_p = "n/a (no percolated reference)", "?"
+        else:
+            tp = (f"~{p['T_p']:.4g} *extrapolated* (x{p['bias']:.2f} for later steps: "
+                  f"~{p['T_p_corrected']:.4g})")
+            steps_p = f"~{p['steps']:.0f} (est.)"
+        stop = "percolation" if c["percolated"] else f"**capped** ({c['stopped_by']})"
+        rows.append([f"{c['nx']}x{c['ny']}", c["ranks"], c["fill_batch"], c["pc_type"],
+                     f"{c['steps']} ({stop})", _ms(st["median"]),
+                     f"{_ms(st['p10'])} - {_ms(st['p90'])}", steps_p, tp,
+                     f"{c['mem_mb']['loop']:.0f}", f"{100 * pc['petsc_fraction']:.0f} %",
+                     f"{sum(c['series']['ksp_its']) / c['steps']:.0f} / "
+                     f"{sum(c['series']['snes_its']) / c['steps']:.1f} / "
+                     f"{sum(c['series']['coupling_its']) / c['steps']:.1f}",
+                     f"{c['init_s']:.2f}", _f(c.get("load_before"), ".1f", "?")])
+    head = ["size", "ranks", "fill_batch", "pressure PC", "steps run", "median ms/step",
+            "p10 - p90 ms", "steps to percolation", "time to percolation (s)",
+            "peak MB/rank", "in KSPSolve+SNESSolve", "ksp / snes / coupling its per step",
+            "setup s", "load avg before"]
+    return ["## Time per step and to percolation", ""] + _table(head, rows) + [
+        "Time to percolation is the sum of the step times. For capped runs it is extrapolated:"
+        " mean measured step time x expected steps, the expected steps being "
+        "`k S_p N / fill_batch` with `S_p` and the calibration `k` (actual steps over "
+        "`S_p N / fill_batch`, about 1) of the reference run: the same network on the other "
+        "rank count if it percolated, else the largest smaller one that did. The cost of a "
+        "step changes along a run (the cluster and its menisci grow); the factor in brackets "
+        "is, on the reference run, its mean step time over its mean over the same leading "
+        "fraction of steps, and the corrected value applies it. Peak memory is "
+        "`ru_maxrss` at the end of the loop, max over ranks (before the standalone solves). "
+        "The last column is the 1-minute load average when the case started: above 0 on an "
+        "idle machine means other processes competed for the 2 cores (2-rank runs suffer "
+        "most: a rank that loses its core stalls the other in every reduction).",
+        ""]
+
+
+def _alpha(a):
+    rows = [[r, ", ".join(map(str, v["sizes"])), _f(v["T_p"], ".2f"),
+             _f(v["T_p_corrected"], ".2f"), _f(v["step_median"], ".2f"),
+             ", ".join(map(str, v["extrapolated"])) or "none"]
+            for r, v in a["alpha"].items()]
+    head = ["ranks", "sides", "alpha (T_p)", "alpha (T_p, bias-corrected)",
+            "alpha (median step)", "extrapolated sides"]
+    return ["## Cost growth: T_p ~ N^alpha (N pores, log-log least squares)", ""] + \
+        _table(head, rows) + [
+        "With `fill_batch` proportional to N the number of steps is about constant, so alpha"
+        " is the growth of the cost of one step; at a fixed `fill_batch` (e.g. 1) the steps "
+        "grow as N and the exponent is alpha + 1.", ""]
+
+
+def _solves(cases, a):
+    rows = []
+    for c in cases:
+        s = c.get("standalone")
+        if c["kind"] != "main" or "error" in c or not s:
+            continue
+        cells = {m["name"]: (f"{_ms(m['setup_s'])} + {_ms(m['solve_s'])} ({m['its']})"
+                             if "total_s" in m else "n/a") for m in s["methods"]}
+        r = a["per_case"][c["name"]]["solve"]
+        ev = c["events"]["bench-loop"]
+        n = max(ev["KSPSolve"]["count"], 1)
+        rows.append([f"{c['nx']}x{c['ny']}", c["ranks"], s["step"], s["loop_solves"],
+                     f"{_ms(s['loop_per_solve_s'])} ({c['pc_type']}, "
+                     f"{ev['PCApply']['count'] / n:.0f} its)",
+                     f"{ev['PCSetUp']['count']}: {ev['PCSetUp']['time']:.3g} s",
+                     cells.get("cg+gamg", "-"), cells.get("cg+boomeramg", "-"),
+                     cells.get("cholesky (petsc, nd)", "-"), cells.get("cholesky (cholmod)", "-"),
+                     r["best"] if r else "-", _f(r and r["vs_total"], ".2f"),
+                     f"{r['vs_solve']:.2f} ({r['fastest_solve']})" if r else "-"])
+    head = ["size", "ranks", "matrix of step", "loop KSPSolves", "loop ms per KSPSolve",
+            "loop PCSetUps: total", "CG+GAMG ms setup + solve (its)", "CG+BoomerAMG",
+            "Cholesky (PETSc, ND)", "Cholesky (CHOLMOD)", "best standalone",
+            "loop / best (setup+solve)", "loop / fastest solve phase"]
+    return ["## Pressure solve: in the loop against a standalone solve of the same matrix", ""] \
+        + _table(head, rows) + [
+        "The standalone solves take a copy of `sim.pressure.A` and `b_phi` at the step shown,"
+        " a fresh KSP, zero initial guess and the loop's tolerances; BoomerAMG with HMIS, "
+        "ext+i, P_max 4, agg_nl 1. Loop iterations are PCApply calls per KSPSolve; the "
+        "loop's PCSetUp time is included in its KSPSolve time. The loop's KSPSolve reuses a "
+        "lagged preconditioner and warm-starts, so a ratio < 1 against setup + solve is "
+        "expected. The last column compares with the fastest solve phase alone (its "
+        "preconditioner built once): what a solve could cost if the preconditioner were "
+        "exact and rebuilt at every assembly, the setup then being the price per assembly "
+        "(two KSPSolves).", ""]
+
+
+def _scaling(a):
+    out = ["## Scaling 1 -> 2 ranks", "", "Strong (same network; medians over the steps both "
+           "runs made; efficiency = T1 / (2 T2)):", ""]
+    out += _table(["size", "steps compared", "T1 ms/step", "T2 ms/step", "speedup",
+                   "efficiency"],
+                  [[f"{s['size']}x{s['size']}", s["steps"], _ms(s["t1"]), _ms(s["t2"]),
+                    f"{s['speedup']:.2f}", f"{s['efficiency']:.2f}"] for s in a["strong"]])
+    w = a["weak"]
+    out += ["Weak (the same pores per rank; efficiency = T1 / T2, fill_batch doubled with the "
+            "pores):", ""]
+    out += _table(["1 rank", "2 ranks", "steps compared", "T1 ms/step", "T2 ms/step",
+                   "efficiency"],
+                  [[w["base"], w["case"], w["steps"], _ms(w["t1"]), _ms(w["t2"]),
+                    f"{w['efficiency']:.2f}"]] if w else [])
+    return out
+
+
+def _splits(cases, a):
+    rows = []
+    for c in cases:
+        if c["kind"] != "main" or "error" in c:
+            continue
+        sp = a["per_case"][c["name"]]["split"]
+        rows.append([f"{c['nx']}x{c['ny']}", c["ranks"], _ms(c["loop_s"] / c["steps"])]
+                    + ["-" if sp.get(k) is None else f"{100 * sp[k][1]:.0f}" for k in TOP])
+    head = ["size", "ranks", "mean ms/step"] + [f"% {k}" for k in TOP]
+    return ["## Where a step's time goes (% of the loop time)", ""] + _table(head, rows) + [
+        "PETSc events (max over ranks) for the solves, Python timers around pnm_petsc methods "
+        "for the rest: `pressure assembly` is `PressureProblem._assemble` (or, in older "
+        "versions, `_assemble_and_solve` minus the pressure KSPSolve): numpy, "
+        "setValuesLocalRCV, MatAssembly; `active set + P_inj` is the rest of "
+        "`PressureProblem.solve` (KSPSolve and assembly taken out); SNESSolve includes the "
+        "Python residual and Jacobian callbacks. `-`: the method is absent in this version.",
+        ""]
+
+
+def _profile(cases, a, out_dir):
+    p = a["profile"]
+    c = next((x for x in cases if x["name"] == p["split_case"]), None)
+    if c is None:
+        return []
+    out = [f"## Profile of a step: {c['nx']}x{c['ny']}, {c['ranks']} rank ({c['name']})", ""]
+    split = split_fractions(c)
+    rows = [[k.replace("  ", "- ", 1) if k.startswith("  ") else k,
+             "-" if v is None else _ms(v[0]), "-" if v is None else f"{100 * v[1]:.1f}"]
+            for k, v in split.items()]
+    out += _table(["component", "ms/step", "% of step"], rows)
+    o = p["output"]
+    if o and "error" not in o:
+        out += [f"Output (profile case, one snapshot of the run file): {_ms(o['snapshot_s'])} "
+                f"ms per snapshot, {_ms(o['finish_s'])} ms for the final results, "
+                f"{_ms(o['open_s'])} ms to create the file; with `snapshot_pv = 0.05` a "
+                "snapshot comes every 0.05 N / fill_batch steps (a small share of a step).", ""]
+    elif o:
+        out += [f"Output: not measured ({o['error']}).", ""]
+    prof = next((x for x in cases if x["name"] == p["profile_case"]), None)
+    path = Path(prof["profile_file"]) if prof and prof.get("profile_file") else None
+    if path and path.exists():
+        text = path.read_text().splitlines()
+        out += [f"cProfile top 15 by cumulative time ({path.name}, {prof['steps']} steps):", "",
+                "```"] + [ln[:140] for ln in text if ln.strip()][:24] + ["```", ""]
+    return out
+
+
+def _default_table(cases):
+    rows = []
+    for c in cases:
+        if c["kind"] != "default":
+            continue
+        if "error" in c:
+            rows.append([c["ranks"], f"FAILED: {c['error']}", "", "", "", ""])
+            continue
+        sp = c["split"]
+        petsc = sp["pressure KSPSolve"] + sp["mech SNESSolve"]
+        stop = "percolation" if c["percolated"] else "capped"
+        rows.append([c["ranks"], f"{c['steps']} ({stop})",
+                     f"{c['loop_s']:.1f}", _ms(c["step_stats"]["median"]),
+                     f"{100 * petsc / c['loop_s']:.0f} %", f"{c['mem_mb']['loop']:.0f}"])
+    if not rows:
+        return []
+    head = ["ranks", "steps", "time to percolation (s)", "median ms/step",
+            "in KSPSolve+SNESSolve", "peak MB/rank"]
+    return ["## Default case (case A, 80 x 80, fill_batch 1) to percolation", "",
+            "Target: under 30 s on 2 ranks.", ""] + _table(head, rows)
+
+
+def markdown(info, cases, a, out_dir):
+    """The whole RESULTS.md as a string."""
+    lines = _header(info, cases) + _default_table(cases) + _main_table(cases, a)
+    lines += _alpha(a) + _solves(cases, a)
+    lines += _scaling(a) + _splits(cases, a) + _profile(cases, a, out_dir)
+    failed = [c for c in cases if "error" in c]
+    if failed:
+        lines += ["## Failed cases", ""] + [f"- {c['name']}: {c['error']}" for c in failed]
+    return "\n".join(lines) + "\n"
