@@ -8,6 +8,7 @@ from .assembly import StencilMatrix
 from .errors import ConvergenceError, PhysicsError
 from .lattice import grid_view
 from .physics import hertz_force, hertz_force_stiffness, hertz_stiffness, radius_from_contraction
+from .solver_defaults import DIRECT_MAX_PORES, with_defaults
 
 
 class MechanicsProblem:
@@ -93,7 +94,11 @@ class MechanicsProblem:
         # are displacements, tiny on a stiff solid: with E* = 1e12 CG "converged" at once).
         ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
         ksp.setTolerances(rtol=1e-12, atol=1e-14 * self.F0)
-        self.snes.setFromOptions()
+        if lattice.mpi.size > 1 and lattice.Nx * lattice.Ny <= DIRECT_MAX_PORES:
+            ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
+            with_defaults(self.snes, "mech_", {"redundant_pc_type": "icc"})
+        else:
+            self.snes.setFromOptions()
         self.its_total = 0
 
     # ------------------------------------------------------------------ springs

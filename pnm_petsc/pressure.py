@@ -17,18 +17,11 @@ from .assembly import StencilMatrix
 from .errors import ConvergenceError, PhysicsError
 from .lattice import Lattice, grid_view
 from .physics import conductance, effective_viscosity, entry_pressure
+from .solver_defaults import DIRECT_MAX_PORES, with_defaults
 
 # Pore kinds, one number per pore so that one ghost exchange carries the whole state.
 FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED = 0, 1, 2, 3, 4
 OUTSIDE = -1
-
-#: Networks up to this size factor the matrix (Cholesky, nested dissection) and use the
-#: lagged factor as CG preconditioner: 2-8 iterations a solve, 4x faster than AMG at 80 x 80
-#: here. In parallel the factor is PETSc's redundant one: at this size the whole matrix is
-#: no bigger than an AMG coarse grid (which GAMG also solves redundantly), and 2 ranks ran
-#: the pressure 1.7x faster with it than with GAMG. Larger networks use GAMG (faster than
-#: BoomerAMG once lagged).
-DIRECT_MAX_PORES = 160 * 160
 
 #: The redundant solve of small parallel networks: the serial default, on every rank.
 REDUNDANT_DEFAULTS = {
@@ -147,14 +140,7 @@ class PressureProblem:
                     PETSc.PC.Type.GAMG: GAMG_DEFAULTS,
                     PETSc.PC.Type.REDUNDANT: REDUNDANT_DEFAULTS}.get(pc.getType())
         if defaults:
-            # Sub-solver defaults have no setter: insert them unless the user gave them.
-            opts = PETSc.Options("pressure_")
-            inserted = [k for k in defaults if not opts.hasName(k)]
-            for k in inserted:
-                opts.setValue(k, defaults[k])
-            pc.setFromOptions()
-            for k in inserted:
-                opts.delValue(k)
+            with_defaults(pc, "pressure_", defaults)
         return ksp
 
     # ------------------------------------------------------------------ state

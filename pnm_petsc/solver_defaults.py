@@ -1,0 +1,39 @@
+"""Defaults for PETSc sub-solvers, which have no setter in petsc4py: the command line wins."""
+
+from petsc4py import PETSc
+
+#: Networks up to this size (pores) solve their linear systems with an exact factor: the
+#: pressure with Cholesky (nested dissection) lagged as the CG preconditioner (2-8
+#: iterations a solve, 4x faster than AMG at 80 x 80 here), the solid with ICC, which is
+#: exact on its chains of axial springs (one CG iteration). In parallel the factor is
+#: PETSc's redundant one: at this size the whole matrix is no bigger than an AMG coarse grid
+#: (which GAMG also solves redundantly); 2 ranks ran case A 10-40 % faster with it than
+#: with GAMG (pressure) and block Jacobi (solid). Larger networks use GAMG and block Jacobi.
+DIRECT_MAX_PORES = 160 * 160
+
+
+def with_defaults(obj, prefix, defaults):
+    """Call ``obj.setFromOptions()`` with ``defaults`` for the options the user did not give.
+
+    Parameters
+    ----------
+    obj : PETSc.PC or PETSc.KSP or PETSc.SNES
+        The solver object, with its options prefix set.
+    prefix : str
+        That prefix (e.g. ``"pressure_"``).
+    defaults : dict
+        Option names (without the prefix) and values.
+    """
+    opts = PETSc.Options(prefix)
+    inserted = [k for k in defaults if not opts.hasName(k)]
+    for k in inserted:
+        opts.setValue(k, defaults[k])
+    try:
+        obj.setFromOptions()
+    finally:
+        # Options set from code stay in the global database: remove ours again.
+        for k in inserted:
+            opts.delValue(k)
+
+
+__all__ = ["DIRECT_MAX_PORES", "with_defaults"]
