@@ -17,7 +17,7 @@ from .assembly import StencilMatrix
 from .errors import ConvergenceError, PhysicsError
 from .lattice import Lattice, grid_view
 from .physics import conductance, effective_viscosity, entry_pressure
-from .solver_defaults import DIRECT_MAX_PORES, with_defaults
+from .solver_defaults import DIRECT_MAX_PORES, SERIAL_DIRECT_MAX_PORES, with_defaults
 
 # Pore kinds, one number per pore so that one ghost exchange carries the whole state.
 FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED = 0, 1, 2, 3, 4
@@ -107,7 +107,13 @@ class PressureProblem:
         opts = PETSc.Options("pressure_")
         #: ``-pressure_pc_lag_budget N``: rebuild the preconditioner when the extra CG
         #: iterations since its last build exceed N (0: at every assembly).
-        default = PC_LAG_BUDGET.get(self.ksp.getPC().getType(), PC_LAG_BUDGET_AMG)
+        default = PC_LAG_BUDGET.get(self.ksp.getPC().getType())
+        if default is None:
+            default = PC_LAG_BUDGET_AMG
+        else:
+            # A factorization costs more solves' worth the larger the network (its setup
+            # grows faster than its triangular solves).
+            default = max(default, round(default * np.sqrt(cfg.Nx * cfg.Ny / 6400)))
         self.pc_lag_budget = opts.getInt("pc_lag_budget", default)
         self.pc_lag = self.pc_lag_budget > 0
         self._need_setup = True
@@ -127,8 +133,9 @@ class PressureProblem:
         ksp.setTolerances(rtol=1e-10, atol=1e-300, divtol=1e300, max_it=2000)
         ksp.setInitialGuessNonzero(True)
         pc = ksp.getPC()
-        small = self.cfg.Nx * self.cfg.Ny <= DIRECT_MAX_PORES
-        if small and self.lat.mpi.size == 1:
+        pores = self.cfg.Nx * self.cfg.Ny
+        small = pores <= DIRECT_MAX_PORES
+        if self.lat.mpi.size == 1 and pores <= SERIAL_DIRECT_MAX_PORES:
             pc.setType(PETSc.PC.Type.CHOLESKY)
             pc.setFactorOrdering(PETSc.Mat.OrderingType.ND)
         elif small:

@@ -11,6 +11,11 @@ from petsc4py import PETSc
 #: with GAMG (pressure) and block Jacobi (solid). Larger networks use GAMG and block Jacobi.
 DIRECT_MAX_PORES = 160 * 160
 
+#: On one rank the pressure factor pays up to here: at 256 x 256 (fill_batch 64) a step
+#: took 480 ms with the lagged Cholesky against 674 ms with lagged GAMG; at 512 x 512 they
+#: tie (3.7 and 3.8 s), and GAMG needs less memory.
+SERIAL_DIRECT_MAX_PORES = 256 * 256
+
 
 def with_defaults(obj, prefix, defaults):
     """Call ``obj.setFromOptions()`` with ``defaults`` for the options the user did not give.
@@ -36,4 +41,4 @@ def with_defaults(obj, prefix, defaults):
             opts.delValue(k)
 
 
-__all__ = ["DIRECT_MAX_PORES", "with_defaults"]
+__all__ = ["DIRECT_MAX_PORES", "SERIAL_DIRECT_MAX_PORES", "with_defaults"]
