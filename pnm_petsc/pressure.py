@@ -50,6 +50,8 @@ PC_LAG_BUDGET = {"cholesky": 5, "redundant": 5, "lu": 5}
 PC_LAG_BUDGET_AMG = 20
 
 SET_BAND = 1e-9  # relative activity band of a meniscus (MODEL.md section 4)
+SET_ITS_FAST = 20  # all-at-once set updates before going one meniscus at a time
+SET_ITS_MAX = 2000
 Q_RTOL = 1e-10  # flow-rate tolerance (MODEL.md section 5)
 SEAL_BUMP = 1e-8  # how far past the weakest entry pressure a sealed cluster is pumped
 
@@ -97,6 +99,11 @@ class PressureProblem:
         self.phi.set(0.0)
         self.psi.set(0.0)
         shape4 = (4, lattice.nx, lattice.ny)
+        # Global number of every throat of the owned pores (W, E, S, N), the same from
+        # both sides: 2 (i + Nx j) for the x-throat east of pore (i, j), + 1 for the north.
+        I, J, Nx = lattice.I.astype(np.int64), lattice.J.astype(np.int64), cfg.Nx
+        self._throat_id = np.stack([2 * ((I - 1) + Nx * J), 2 * (I + Nx * J),
+                                    2 * (I + Nx * (J - 1)) + 1, 2 * (I + Nx * J) + 1])
         self.active = np.zeros(shape4, dtype=bool)
         # Conductance scale of the assembled (dimensionless) matrix.
         self.g_ref = 4.0 * float(conductance(cfg.rbar, max(cfg.mu_in, cfg.mu_def), 2 * cfg.a))
@@ -120,6 +127,7 @@ class PressureProblem:
         self._base_its = 1
         self._excess_its = 0
         self._setups = 0
+        self.noise_stops = 0  # set iterations ended on a meniscus flipping back (see below)
 
     def _make_ksp(self):
         ksp = PETSc.KSP().create(comm=self.lat.comm)
@@ -283,12 +291,32 @@ class PressureProblem:
         d = Lattice.center(f)[None] - Lattice.neighbours(f)
         return np.where(self.inv_c, d, -d)
 
-    def _update_set(self, drive_dp):
+    def _update_set(self, drive_dp, one_at_a_time=False):
+        """Flowing menisci from the drives; returns how many entries changed (global).
+
+        With ``one_at_a_time`` only the violated meniscus of lowest global throat number
+        flips (Murty's least-index rule: it terminates for the P-matrix complementarity
+        problem of a convex energy, where the all-at-once update can cycle).
+        """
         drive = drive_dp - self.Pc
         band = SET_BAND * self.Pc
         new = np.where(drive > band, True, np.where(drive < -band, False, self.active))
         new &= self.meniscus
-        changed = self.lat.mpi.allreduce(int(np.count_nonzero(new != self.active)))
+        flip = new != self.active
+        if one_at_a_time:
+            ids = np.where(flip, self._throat_id, np.iinfo(np.int64).max)
+            first = self.lat.mpi.allreduce(int(ids.min(initial=np.iinfo(np.int64).max)),
+                                           op=MPI.MIN)
+            if first == self._last_flip:
+                # It flips straight back: its drive is below what the solves resolve (a
+                # 1e4 viscosity contrast leaves errors of 1e-6 P_inj, above the 1e-9 Pc
+                # band). Either state carries no flux worth the name: keep this one.
+                self.noise_stops += 1
+                return 0
+            self._last_flip = first
+            new = np.where(flip & (self._throat_id != first), self.active, new)
+            flip = new != self.active
+        changed = self.lat.mpi.allreduce(int(np.count_nonzero(flip)))
         self.active = new
         return changed
 
@@ -297,9 +325,15 @@ class PressureProblem:
 
         Each set iteration needs only ``p`` at this ``P`` (one solve); ``phi`` is solved once
         the set has settled and ``psi`` follows from ``p`` (one solve more), so a set that
-        settles after ``k`` assemblies costs ``k + 1`` solves rather than ``2 k``.
+        settles after ``k`` assemblies costs ``k + 1`` solves rather than ``2 k``. The
+        semismooth update changes all violated menisci at once and settles in 2-4
+        iterations; should it not have settled after ``SET_ITS_FAST``, it goes on one
+        meniscus at a time (it was seen to cycle between two sets on viscous-fingering
+        networks, invader 1e4 times less viscous), and stops when a meniscus flips straight
+        back.
         """
-        for _ in range(500):
+        self._last_flip = None
+        for it in range(SET_ITS_MAX):
             if self._dirty:
                 self._assemble()
                 self._solve_p(P)
@@ -308,7 +342,7 @@ class PressureProblem:
                 dp = P * self._across(self.phi_f) + self._across(self.psi_f)
             else:
                 dp = self._across(self.p_f)  # p was solved at this P
-            if self._update_set(dp) == 0:
+            if self._update_set(dp, one_at_a_time=it >= SET_ITS_FAST) == 0:
                 break
             self._dirty = True
         else:

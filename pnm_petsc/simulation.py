@@ -222,6 +222,14 @@ class Simulation:
         F = res.fill_flux
         total = self._sum(F.sum()) + res.outflow
         flux_error = abs(total - q) / q
+        if total <= 0.0:
+            # The flowing menisci carry q in the linear solve, but their drives are below
+            # what it resolves (about 1e-10 P_inj): nothing would ever fill (dt_max steps).
+            raise PhysicsError(
+                f"step {self.step}: q = {q:.3g} m3/s is below what the pressure solve "
+                f"resolves at P_inj = {res.P_inj:.6g} Pa (no flowing meniscus has a "
+                "positive drive): raise q or mu_def; the capillary limit is reached well "
+                "above this rate")
         # Project the solver's round-off out of the fluxes so that volume balances exactly.
         scale = q / total if total > 0 else 1.0
         F = F * scale

@@ -95,3 +95,25 @@ def test_lagged_preconditioner_gives_the_rebuilt_answer():
     np.testing.assert_allclose(lag["S"], new["S"], rtol=1e-10)
     # The rebuilt one needs fewer CG iterations a solve: lagging really happened.
     assert lag["ksp_its"].sum() > new["ksp_its"].sum()
+
+
+def test_active_set_settles_where_all_at_once_updates_cycle():
+    # A 1e4 viscosity contrast: one meniscus's drive is below what the solves resolve and
+    # the all-at-once update flipped it for ever at step 302 (found by make verify).
+    cfg = Config.from_dict(dict(Nx=64, Ny=64, mu_in=1e-7, q=1e-4, seed=0, mechanics=False,
+                                max_steps=320))
+    sim = Simulation(cfg, PETSc.COMM_WORLD)
+    sim.run()
+    assert sim.step == 320
+    assert sim.pressure.noise_stops >= 1
+    assert max(sim.record.series["volume_error"]) < 1e-12
+
+
+def test_unresolvable_rate_raises_instead_of_stalling():
+    from pnm_petsc.errors import PhysicsError
+
+    cfg = Config.from_dict(dict(Nx=32, Ny=32, lam=0.9, mu_in=0.0, q=1e-15, mechanics=False,
+                                max_steps=400))
+    sim = Simulation(cfg, PETSc.COMM_WORLD)
+    with pytest.raises(PhysicsError, match="below what the pressure solve resolves"):
+        sim.run()
