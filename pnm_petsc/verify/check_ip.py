@@ -3,11 +3,13 @@
 Mechanics off, inviscid invader (``mu_in = 0``: the invaded cluster is held at
 ``P_inj``), ``lam = 0.9`` and a rate small enough that the pressure sits at the entry
 pressures: the order of invasion must equal the heap reference of :mod:`.ipref` pore for
-pore, with and without trapping. The smallness that counts is ``q mu_def`` (the viscous
-pressure drop in the defender must stay below the gaps between entry pressures, and the
-flow through a meniscus above the solver's rate tolerance): ``mu_def = 1e-3``,
-``q = 1e-13`` (at ``q mu_def`` of order 1e-18 the rate tolerance, relative to
-``P_inj Q1``, accepts ``Q = 0`` and the run stalls). The mass-radius fractal dimension is
+pore, with and without trapping. The smallness that counts is ``q mu_def``: the viscous
+pressure differences in the defender must stay below the gaps between the entry pressures
+competing at the front (on 128 x 128 at ``lam = 0.9`` they came as close as 3e-5
+relative), and the drive of the flowing meniscus above what the pressure solve resolves
+(about ``rtol P_inj``). The check runs at ``q = 1e-15`` with ``-pressure_ksp_rtol 1e-12``;
+the same networks at ``q = 1e-13`` with the default ``rtol = 1e-10`` are reported as
+information (finite-rate departures). The mass-radius fractal dimension is
 fitted over the inner region (0.02 - 0.1 of the size) of the simulator's clusters and of
 larger reference clusters.
 """
@@ -58,14 +60,16 @@ def reference(N, seed, trapping, lam=0.9, keep_mask=False):
 def plan(sz):
     """The runs of this check."""
     N, tasks = sz["N"], []
-    for trap in (True, False):
-        for k in range(sz["realizations"]):
-            cfg = dict(Nx=N, Ny=N, lam=0.9, seed=1000 + k, mu_in=0.0, mu_def=1e-3, q=sz["q"],
-                       sigma=45e-3, mechanics=False, trapping=trap, snapshot_pv=0.0)
-            tasks.append(Task(f"sim-{'trap' if trap else 'free'}-{k}", cfg=cfg,
-                              fields=("t_invaded", "r"), post=_compare,
-                              args=dict(trapping=trap), cost=estimate_s(N, 0.08) * 1.5,
-                              series=("volume_error",)))
+    for prefix, q, opts in (("sim", sz["q"], {"pressure_ksp_rtol": sz["rtol"]}),
+                            ("rate", sz["q_finite"], {})):
+        for trap in (True, False):
+            for k in range(sz["realizations"]):
+                cfg = dict(Nx=N, Ny=N, lam=0.9, seed=1000 + k, mu_in=0.0, mu_def=1e-3, q=q,
+                           sigma=45e-3, mechanics=False, trapping=trap, snapshot_pv=0.0)
+                tasks.append(Task(f"{prefix}-{'trap' if trap else 'free'}-{k}", cfg=cfg,
+                                  fields=("t_invaded", "r"), post=_compare, opts=opts,
+                                  args=dict(trapping=trap), cost=estimate_s(N, 0.08) * 1.5,
+                                  series=("volume_error",)))
     for tag, n_ref, reals, trap in (("free", sz["ref_N"], sz["ref_realizations"], False),
                                     ("trap", sz["ref_trap_N"], sz["ref_trap_realizations"],
                                      True)):
@@ -81,8 +85,10 @@ def evaluate(results, sz, figdir):
     """Compare orders, fit dimensions, draw the figures."""
     N = sz["N"]
     chk = CheckResult(NAME, TITLE, setup=(
-        f"{N} x {N}, lam = 0.9, mu_in = 0, mu_def = 1e-3 Pa s, q = {sz['q']:g} m3/s, "
-        f"mechanics off, fill_batch = 1, {sz['realizations']} realization(s) with and without "
+        f"{N} x {N}, lam = 0.9, mu_in = 0, mu_def = 1e-3 Pa s, q = {sz['q']:g} m3/s "
+        f"with -pressure_ksp_rtol {sz['rtol']} (and, as information, q = "
+        f"{sz['q_finite']:g} m3/s with the default rtol 1e-10), mechanics off, "
+        f"fill_batch = 1, {sz['realizations']} realization(s) with and without "
         f"trapping; references: heap IP at {sz['ref_N']} x {sz['ref_N']} without trapping "
         f"({sz['ref_realizations']} realizations) and {sz['ref_trap_N']} x {sz['ref_trap_N']} "
         f"with trapping ({sz['ref_trap_realizations']}). Fractal dimension: least-squares "
@@ -109,6 +115,18 @@ def evaluate(results, sz, figdir):
         nums[f"sim_{tag}"] = [dict(key=r["key"], identical=r.get("identical"),
                                    n=r.get("n_sim"), first_mismatch=r.get("first_mismatch"),
                                    D=r.get("D"), steps=r.get("steps")) for r in runs]
+    for tag, trap in (("trap", True), ("free", False)):
+        runs = [v for k, v in sorted(results.items()) if k.startswith(f"rate-{tag}-")]
+        ok = [r for r in runs if r["status"] == "complete"]
+        where = ", ".join(f"{r['key']} at pore {r.get('first_mismatch')}" for r in ok
+                          if not r.get("identical"))
+        chk.add(f"finite rate q = {sz['q_finite']:g}, trapping {'on' if trap else 'off'}",
+                "order against the heap reference (viscous pressure differences in the "
+                "defender can reorder nearly equal entry pressures)",
+                f"{sum(bool(r.get('identical')) for r in ok)} of {len(runs)} identical"
+                + (f"; first departures: {where}" if where else ""), None)
+        nums[f"rate_{tag}"] = [dict(key=r["key"], identical=r.get("identical"),
+                                    first_mismatch=r.get("first_mismatch")) for r in runs]
     for tag in ("free", "trap"):
         refs = [v for k, v in sorted(results.items()) if k.startswith(f"ref-{tag}-")]
         D[f"ref_{tag}"] = mean_std([r.get("D") for r in refs if r["status"] == "complete"])

@@ -8,7 +8,8 @@ everything to 24 - 48 pores a side and 1 - 3 realizations (under a minute on 2 r
 
 #: Sizes of the full run.
 FULL = {
-    "ip": dict(N=128, realizations=3, q=1e-13, ref_N=512, ref_realizations=6,
+    "ip": dict(N=128, realizations=3, q=1e-15, rtol="1e-12", q_finite=1e-13, ref_N=512,
+               ref_realizations=6,
                ref_trap_N=256, ref_trap_realizations=6),
     "fingering": dict(N=256, realizations=4, q=1e-4, fb_vf=4, fb_compact=128,
                       probe_N=64, probe_realizations=4),
@@ -22,7 +23,8 @@ FULL = {
 
 #: Reduced sizes: the machinery end to end in a few minutes (not a verification).
 QUICK = {
-    "ip": dict(N=48, realizations=2, q=1e-13, ref_N=512, ref_realizations=6,
+    "ip": dict(N=48, realizations=2, q=1e-15, rtol="1e-12", q_finite=1e-13, ref_N=512,
+               ref_realizations=6,
                ref_trap_N=128, ref_trap_realizations=2),
     "fingering": dict(N=48, realizations=2, q=1e-4, fb_vf=4, fb_compact=16,
                       probe_N=32, probe_realizations=2),
