@@ -28,8 +28,10 @@ def _measure(res):
 
 
 def _cfg(N, mo, q, seed, fb):
+    # dt_max (default: the time to inject 10 pore volumes) would cap a fill_batch of 128
+    # at 10 pores a step: 4600 steps instead of 360 for the compact runs at 256 x 256.
     return dict(Nx=N, Ny=N, lam=0.3, seed=seed, mu_in=mo * MU_DEF, mu_def=MU_DEF, q=q,
-                sigma=45e-3, mechanics=False, fill_batch=fb, snapshot_pv=0.0)
+                sigma=45e-3, mechanics=False, fill_batch=fb, snapshot_pv=0.0, dt_max=1e6)
 
 
 def plan(sz):
