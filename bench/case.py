@@ -169,8 +169,12 @@ def main(argv=None):
     from pnm_petsc.simulation import Simulation
 
     stages = {n: PETSc.Log.Stage(n) for n in ("bench-loop", "bench-mech")}
+    # dt_max (default: 10 pore volumes of injection) would hold fill_batch > 10 to about
+    # 10 pores a step.
+    extra = ["dt_max=1e6"] if args.fill_batch > 1 else []
     cfg = resolve(args.case, [f"Nx={args.nx}", f"Ny={args.ny}",
-                              f"fill_batch={args.fill_batch}", f"max_steps={args.max_steps}"])
+                              f"fill_batch={args.fill_batch}", f"max_steps={args.max_steps}",
+                              *extra])
     t0 = time.perf_counter()
     sim = Simulation(cfg, PETSc.COMM_WORLD)
     init_s = time.perf_counter() - t0

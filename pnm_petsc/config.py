@@ -87,6 +87,8 @@ _SPEC = {
     "couple_max_it": ("int", 1, _INF, "[]", "100", "coupling iterations per step"),
     "couple_extrapolate": ("bool", 0, 0, "", "true",
                            "skip a mechanics solve whose predicted |dr| is converged"),
+    "couple_anderson": ("int", 0, 50, "[]", "0",
+                        "Anderson depth of the coupling loop (soft solids), 0: plain loop"),
     "haines_drop": ("real", 0, 1, "()", "0.05", "relative P_inj fall counted as Haines jump"),
     "k_stab": ("real", 0, _INF, "()", "1e-6 K(h0)", "Jacobian stabilisation stiffness (N/m)"),
     "snapshot_pv": ("real", 0, _INF, "[)", "0.05", "PV between snapshots, 0: none"),
@@ -244,6 +246,7 @@ class Config:
     couple_rtol: float = 1e-6
     couple_max_it: int = 100
     couple_extrapolate: bool = True
+    couple_anderson: int = 0
     haines_drop: float = 0.05
     k_stab: float | None = None
     snapshot_pv: float = 0.05

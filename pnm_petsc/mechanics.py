@@ -32,6 +32,7 @@ class MechanicsProblem:
         self.u = da.createGlobalVec()
         self.u.set(0.0)
         self._F = da.createGlobalVec()
+        self._trial = da.createGlobalVec()
         self._uloc = da.createLocalVec()
         self.K0 = float(hertz_stiffness(cfg.h0, cfg.E_star, cfg.a))
         self.F0 = float(hertz_force(cfg.h0, cfg.E_star, cfg.a))
@@ -209,12 +210,13 @@ class MechanicsProblem:
                 f"{self.snes.getLinearSolveIterations()}")
         return its
 
-    def springs(self):
+    def springs(self, X=None):
         """Contractions of the owned edges, ``(2, nnx, nny)`` (x-spring east, y-spring north).
 
-        Entries of edges that do not exist are ``nan``.
+        At the solver's displacement, or at the global vector ``X``. Entries of edges that
+        do not exist are ``nan``.
         """
-        H = self._springs_at(self.u)[0]
+        H = self._springs_at(self.u if X is None else X)[0]
         return H[0::2].copy()
 
     def radii(self, r0):
@@ -232,16 +234,37 @@ class MechanicsProblem:
         h : ndarray
             Contractions, ``nan`` where the edge does not exist.
         """
-        cfg = self.cfg
-        h = self.springs()
-        valid = ~np.isnan(h)
-        r = np.where(valid, radius_from_contraction(r0, np.where(valid, h, cfg.h0),
-                                                    cfg.h0, cfg.a), r0)
-        bad_h = valid & (h > 2.0 * cfg.a)
-        bad_r = valid & (r <= 0.0)
+        r, h, bad_h, bad_r = self._radii(r0)
         self._raise_where(bad_h, "contraction beyond 2a (particles overlap)", h)
         self._raise_where(bad_r, "non-positive throat radius", r)
         return r, h
+
+    def try_radii(self, r0, u):
+        """Radii at a trial displacement, or None on every rank if a spring is unphysical.
+
+        For an accelerated coupling iterate, which is an extrapolation and may be rejected;
+        the solver's own displacement ``self.u`` is left alone.
+
+        Parameters
+        ----------
+        r0 : ndarray
+            Initial radii ``(2, nnx, nny)`` of the owned edges.
+        u : ndarray
+            This rank's block of the trial displacement (the layout of ``self.u``).
+        """
+        self._trial.setArray(u)
+        r, _, bad_h, bad_r = self._radii(r0, self._trial)
+        if self.lat.mpi.allreduce(bool((bad_h | bad_r).any()), op=MPI.LOR):
+            return None
+        return r
+
+    def _radii(self, r0, X=None):
+        cfg = self.cfg
+        h = self.springs(X)
+        valid = ~np.isnan(h)
+        r = np.where(valid, radius_from_contraction(r0, np.where(valid, h, cfg.h0),
+                                                    cfg.h0, cfg.a), r0)
+        return r, h, valid & (h > 2.0 * cfg.a), valid & (r <= 0.0)
 
     def _raise_where(self, bad, what, values):
         # Collective, so that every rank raises together and none is left waiting.
@@ -267,5 +290,5 @@ class MechanicsProblem:
 
     def destroy(self):
         """Free the PETSc objects."""
-        for obj in (self.snes, self.J, self.u, self._F, self._uloc):
+        for obj in (self.snes, self.J, self.u, self._F, self._trial, self._uloc):
             obj.destroy()

@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from mpi4py import MPI
 
-from .errors import PhysicsError
+from .coupling import Anderson
+from .errors import ConvergenceError, PhysicsError
 from .lattice import Lattice, grid_view, initial_radii
 from .mechanics import MechanicsProblem
 from .pressure import FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED, PressureProblem
@@ -63,6 +64,7 @@ class RunRecord:
     haines: list = field(default_factory=list)  # (step, t, P_before, P_after, drop)
     percolation: dict = field(default_factory=dict)
     couple_maxed: int = 0
+    couple_unmixed: int = 0
 
 
 class Simulation:
@@ -108,6 +110,12 @@ class Simulation:
         self._wall_before = 0.0
         self._next_snapshot = cfg.snapshot_pv if cfg.snapshot_pv > 0 else np.inf
         self.pressure.set_state(self.kind, self.s, self.p_trapped)
+        per_step = cfg.dt_max * cfg.q / cfg.Vp
+        if 1 < cfg.fill_batch > per_step and lat.mpi.rank == 0:
+            warnings.warn(f"fill_batch = {cfg.fill_batch}, but dt_max = {cfg.dt_max:.3g} s "
+                          f"injects only {per_step:.3g} pore volumes a step (dt_max q / Vp), "
+                          f"so fewer pores fill a step: raise dt_max to let fill_batch act",
+                          stacklevel=2)
 
     # ------------------------------------------------------------------ helpers
     def _sum(self, x):
@@ -162,6 +170,10 @@ class Simulation:
         prev = self.pressure.active.copy()
         ksp = snes = 0
         p_last = dp_last = change = None
+        accel = x = g_eq = None
+        if cfg.couple_anderson and self.mech is not None:
+            accel = Anderson(cfg.couple_anderson, mpi)
+            x = self.mech.u.getArray(readonly=True).copy()  # the iterate the radii are of
         for k in range(1, cfg.couple_max_it + 1):
             self.pressure.set_radii(self.r_vec)
             res = self.pressure.solve(self.P_inj, self.percolated)
@@ -172,27 +184,73 @@ class Simulation:
             set_changed = mpi.allreduce(bool((self.pressure.active != prev).any()), op=MPI.LOR)
             prev = self.pressure.active.copy()
             dp = None
-            if p_last is not None:
+            if p_last is not None and accel is None:
                 dp = mpi.allreduce(float(np.max(np.abs(res.p - p_last), initial=0.0)),
                                    op=MPI.MAX)
                 if (cfg.couple_extrapolate and not set_changed and dp_last is not None
                         and predicted_change(change, dp_last, dp) < cfg.couple_rtol):
                     return res, k, ksp, snes
             p_last, dp_last = res.p, dp
+            if accel is not None and set_changed:
+                accel.reset()  # another set is another map: old differences mislead
             self.mech.set_pressure(self.lat.pore_values_ghosts(res.p, box=True))
-            snes += self.mech.solve()
+            try:
+                snes += self.mech.solve()
+            except ConvergenceError:
+                if g_eq is None:
+                    raise
+                # Pressures on mixed radii the solid cannot balance: back to the last
+                # equilibrium and plain iteration from there.
+                x, g_eq = self._unmix(accel, g_eq), None
+                continue
             r_new, self.h = self.mech.radii(self.r0)
             change = mpi.allreduce(
                 float(np.max(np.abs(r_new - self.r), initial=0.0)), op=MPI.MAX) / cfg.rbar
             self.set_radii(r_new)
             if change < cfg.couple_rtol and not set_changed:
                 return res, k, ksp, snes
+            if accel is not None and k < cfg.couple_max_it:
+                x, g_eq = self._mix(accel, x)
         self.record.couple_maxed += 1
         if mpi.rank == 0:
+            hint = "" if accel else "; couple_anderson = 10 accelerates a slow loop"
             warnings.warn(f"step {self.step}: coupling loop hit couple_max_it = "
-                          f"{cfg.couple_max_it} (radius change {change:.2e} rbar)",
+                          f"{cfg.couple_max_it} (radius change {change:.2e} rbar{hint})",
                           stacklevel=2)
         return res, cfg.couple_max_it, ksp, snes
+
+    def _mix(self, accel, x):
+        """The Anderson iterate after ``G(x)``; the next pressure solve sees its radii.
+
+        Only the radii move to the mixed displacement: the solver keeps its equilibrium
+        ``G(x)`` (its warm start, and the contacts reported), so Newton never starts from an
+        extrapolation. A mixed displacement past a physical limit is rejected: the plain
+        iterate is kept and the history restarts.
+
+        Returns
+        -------
+        x : ndarray
+            The displacement (this rank's block) whose radii are now ``self.r``.
+        g : ndarray or None
+            The equilibrium ``G(x)`` to fall back to, None if ``x`` is not mixed.
+        """
+        g = self.mech.u.getArray(readonly=True).copy()
+        mixed = accel.step(x, g)
+        r = self.mech.try_radii(self.r0, mixed)
+        if r is None:
+            accel.reset()
+            return g, None
+        self.set_radii(r)
+        return mixed, g
+
+    def _unmix(self, accel, g):
+        """Restore the equilibrium ``g`` and its radii after a failed mixed iterate."""
+        self.record.couple_unmixed += 1
+        accel.reset()
+        self.mech.u.setArray(g)
+        r, self.h = self.mech.radii(self.r0)
+        self.set_radii(r)
+        return g
 
     def _kth_smallest(self, tau, k):
         if k == 1:

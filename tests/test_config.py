@@ -117,6 +117,8 @@ BAD = [
     ({"couple_rtol": 1.0}, "couple_rtol", "1.0"),
     ({"couple_rtol": 0}, "couple_rtol", "0"),
     ({"couple_max_it": 0}, "couple_max_it", "0"),
+    ({"couple_anderson": -1}, "couple_anderson", "-1"),
+    ({"couple_anderson": 51}, "couple_anderson", "51"),
     ({"haines_drop": 0}, "haines_drop", "0"),
     ({"haines_drop": 1.5}, "haines_drop", "1.5"),
     ({"dt_max": 0}, "dt_max", "0"),

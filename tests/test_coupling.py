@@ -126,3 +126,95 @@ def test_past_percolation_the_outlet_can_take_the_whole_flow():
     after = ser["PV"] > summary["PV_p"]
     assert np.any(np.diff(ser["n_invaded"])[after[1:]] == 0)
     assert np.max(ser["volume_error"]) < 1e-12
+
+
+# ---------------------------------------------------------------- Anderson acceleration
+def test_anderson_solves_a_slow_linear_fixed_point_in_few_iterations():
+    from mpi4py import MPI
+
+    from pnm_petsc.coupling import Anderson
+
+    # x -> M x + b with rates up to 0.99: the plain iteration needs ~2000 iterations for
+    # 1e-9; Anderson (depth 10) takes ~30 (12 distinct rates, a window of 10).
+    rng = np.random.default_rng(0)
+    rates = np.repeat(np.linspace(0.5, 0.99, 12), 5)
+    b = rng.standard_normal(rates.size)
+    fixed = b / (1.0 - rates)
+    mix = Anderson(10, MPI.COMM_SELF)
+    x, its = np.zeros_like(b), 0
+    while its < 200:
+        its += 1
+        g = rates * x + b
+        if np.max(np.abs(g - x)) < 1e-9 * np.max(np.abs(fixed)):
+            break
+        x = mix.step(x, g)
+    assert its <= 40  # against ~2000 for the plain iteration
+    # residual 1e-9 with rates up to 0.99: the error is at most 100 times that
+    assert np.max(np.abs(x - fixed)) <= 1e-7 * np.max(np.abs(fixed))
+    with pytest.raises(ValueError, match="depth"):
+        Anderson(0, MPI.COMM_SELF)
+
+
+@pytest.fixture(scope="module")
+def soft_plain_and_anderson():
+    # E* = 10 kPa on 16 x 16: the plain loop takes up to ~90 iterations a step.
+    return run(E_star=10e3, seed=3), run(E_star=10e3, seed=3, couple_anderson=10)
+
+
+def test_anderson_reaches_the_plain_loops_fixed_point(soft_plain_and_anderson):
+    (sp, sum_p, ser_p), (sa, sum_a, ser_a) = soft_plain_and_anderson
+    assert sum_p["steps"] == sum_a["steps"]
+    np.testing.assert_array_equal(sp.kind, sa.kind)  # the same pores, in the same steps
+    # Both stop on the same test, |dr| < couple_rtol rbar (1e-6): states within it.
+    assert np.max(np.abs(sp.r - sa.r)) <= 2e-6 * sp.cfg.rbar
+    np.testing.assert_allclose(ser_a["P_inj"], ser_p["P_inj"], rtol=1e-5)
+    np.testing.assert_allclose(ser_a["u_max"], ser_p["u_max"], rtol=1e-5)
+    assert sum_a["couple_maxed"] == sum_p["couple_maxed"] == 0
+
+
+def test_anderson_needs_fewer_coupling_iterations(soft_plain_and_anderson):
+    (_, _, ser_p), (_, _, ser_a) = soft_plain_and_anderson
+    assert ser_p["coupling_its"].max() > 50
+    assert ser_a["coupling_its"].sum() < 0.75 * ser_p["coupling_its"].sum()
+    assert ser_a["coupling_its"].max() < 0.6 * ser_p["coupling_its"].max()
+
+
+def test_anderson_falls_back_to_the_last_equilibrium():
+    # E* = 15 kPa: one mixed iterate gives pressures the solid cannot balance (Newton
+    # stalls); the loop restores the last equilibrium and goes on.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim, summary, _ = run(E_star=15e3, seed=3, couple_anderson=10)
+    assert sim.record.couple_unmixed >= 1
+    assert summary["percolated"] and summary["volume_error_max"] < 1e-12
+
+
+def test_trial_radii_reject_unphysical_displacements(soft_plain_and_anderson):
+    from pnm_petsc.errors import PhysicsError
+
+    sim = soft_plain_and_anderson[1][0]
+    u = sim.mech.u.getArray(readonly=True).copy()
+    r = sim.mech.try_radii(sim.r0, u)
+    np.testing.assert_array_equal(r, sim.mech.radii(sim.r0)[0])
+    assert sim.mech.try_radii(sim.r0, u + 0.5 * np.arange(u.size) * sim.cfg.a) is None
+    # the solver's own displacement is untouched
+    np.testing.assert_array_equal(sim.mech.u.getArray(readonly=True), u)
+    sim.mech.u.setArray(u + 0.5 * np.arange(u.size) * sim.cfg.a)
+    with pytest.raises(PhysicsError, match="spring"):
+        sim.mech.radii(sim.r0)
+
+
+def test_fill_batch_held_back_by_dt_max_warns():
+    def warned(**kw):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sim = Simulation(Config.from_dict(dict(Nx=8, Ny=8, mechanics=False, **kw)),
+                             PETSc.COMM_WORLD)
+        sim.destroy()
+        return any("raise dt_max" in str(w.message) for w in caught)
+
+    # The default dt_max injects 10 pore volumes a step.
+    assert warned(fill_batch=16)
+    assert not warned(fill_batch=8)
+    assert not warned(fill_batch=16, dt_max=1e3)
+    assert not warned(fill_batch=1, dt_max=1e-4)  # a fine time resolution is a choice

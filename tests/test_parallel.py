@@ -67,3 +67,18 @@ def test_realization_is_the_same_on_4_ranks(serial, tmp_path):
         assert f["summary"].attrs["ranks"] == 4
     _, fields1, _ = serial
     assert np.array_equal(r0_x, fields1["r0_x"]) and np.array_equal(r0_y, fields1["r0_y"])
+
+
+@pytest.mark.mpi
+def test_anderson_coupling_same_answer_on_two_ranks(tmp_path):
+    # The mixing coefficients come from global dot products: every rank takes the same step.
+    args = [*ARGS, "--set", "couple_anderson=10"]
+    run_cli([*args, "--out", str(tmp_path / "a1.h5")], np=1)
+    run_cli([*args, "--out", str(tmp_path / "a2.h5")], np=2)
+    (ts1, fields1, s1), (ts2, fields2, s2) = (_load(tmp_path / f"a{n}.h5") for n in (1, 2))
+    assert s1["steps"] == s2["steps"] and ts1["n_open"].max() > 0
+    for k in COMPARED:
+        if k != "coupling_its":  # may differ by one where a test sits at the tolerance
+            _close(ts2[k], ts1[k], k)
+    for k in fields1:
+        _close(fields2[k], fields1[k], k)

@@ -1,13 +1,15 @@
 """``mpiexec -n 2 python -m pnm_petsc.verify [--out DIR] [--quick] [--only CHECK,...]``.
 
-Runs the checks in order (each spreads its runs over the ranks, then rank 0 evaluates
-them), rewriting ``DIR/REPORT.md``, ``DIR/results.json`` and ``DIR/figures/`` after every
-check, so an interrupted run keeps what it finished. PETSc options (single dash) are
+Runs the checks in groups (``GROUPS``: the runs of a group's checks share one farm over
+the ranks, so a short check's idle tail is filled; then rank 0 evaluates each check),
+rewriting ``DIR/REPORT.md``, ``DIR/results.json`` and ``DIR/figures/`` after every check,
+so an interrupted run keeps what it finished. PETSc options (single dash) are
 passed on to PETSc. Exit status: 0 when the report is written (failing checks are
 findings, written into it), 1 with ``--strict`` if some check fails, 2 bad input.
 """
 
 import argparse
+import dataclasses
 import importlib
 import os
 import sys
@@ -19,6 +21,8 @@ from .report import CheckResult, write_report
 from .sizes import ESTIMATE_MIN, sizes
 
 CHECKS = ("ip", "fingering", "regimes", "publication", "lab", "conservation")
+#: Checks whose runs share a farm; conservation comes last (it judges every run's volume).
+GROUPS = (("ip", "regimes", "lab"), ("fingering",), ("publication", "conservation"))
 
 
 def parse(argv):
@@ -79,36 +83,33 @@ def run(args):
     world.Barrier()
     t_start, done, volume, extra = time.perf_counter(), [], [], {}
     table = sizes(args.quick)
-    for name in args.checks:
-        mod = importlib.import_module(f".check_{name}", __package__)
-        sz = dict(table[name])
+    for group in GROUPS:
+        names = [c for c in group if c in args.checks]
+        if not names:
+            continue
+        mods = {c: importlib.import_module(f".check_{c}", __package__) for c in names}
         t0 = time.perf_counter()
-        if root:
-            print(f"[verify] check {name}: {mod.TITLE} ...", flush=True)
-        results = run_tasks(mod.plan(sz), label=name)
-        if root:
-            volume += [(name, k, r["summary"]["volume_error_max"]) for k, r in results.items()
-                       if r.get("summary", {}).get("volume_error_max") is not None]
-            if name == "conservation":
-                sz["volume_errors"] = list(volume)
-            try:
-                chk = mod.evaluate(results, sz, figdir)
-            except Exception as exc:  # noqa: BLE001 - a broken evaluation fails its check only
-                chk = CheckResult(name, mod.TITLE, error=f"{type(exc).__name__}: {exc}")
-                traceback.print_exc()
-            chk.wall_s = time.perf_counter() - t0
-            chk.numbers["sizes"] = dict(table[name])
-            chk.numbers["task_wall_s"] = {k: r.get("wall_s") for k, r in results.items()}
-            if name == "conservation":
-                extra["fill_batch"] = dict(
-                    network=f"{sz['N_fb']} x {sz['N_fb']}", seed=0, stop="percolation",
-                    case="uncoupled (case A with mechanics = false)", ranks=1,
-                    rows=chk.numbers.get("fill_batch", []))
-            done.append(chk)
-            md, _ = write_report(args.out, done, _meta(args, world,
-                                                       time.perf_counter() - t_start), extra)
-            print(f"[verify] check {name}: {'PASS' if chk.passed else 'FAIL'} in "
-                  f"{chk.wall_s:.1f} s; report {md}", flush=True)
+        tasks = []
+        for name in names:
+            if root:
+                print(f"[verify] check {name}: {mods[name].TITLE} ...", flush=True)
+            tasks += [dataclasses.replace(t, key=f"{name}:{t.key}")
+                      for t in mods[name].plan(dict(table[name]))]
+        shared = run_tasks(tasks, label="+".join(names))
+        for name in names:
+            results = {k.partition(":")[2]: v for k, v in shared.items()
+                       if k.partition(":")[0] == name}
+            for r in results.values():
+                if "key" in r:
+                    r["key"] = r["key"].partition(":")[2]
+            _evaluate(name, mods[name], dict(table[name]), results, figdir, t0, done,
+                      volume, extra)
+            if root:
+                md, _ = write_report(args.out, _in_order(done),
+                                     _meta(args, world, time.perf_counter() - t_start), extra)
+                chk = done[-1]
+                print(f"[verify] check {name}: {'PASS' if chk.passed else 'FAIL'} "
+                      f"({chk.wall_s:.1f} s into its group); report {md}", flush=True)
         world.Barrier()
     failed = world.bcast(sum(not c.passed for c in done) if root else None)
     if root:
@@ -116,6 +117,36 @@ def run(args):
               f"({time.perf_counter() - t_start:.0f} s); {os.path.join(args.out, 'REPORT.md')}",
               flush=True)
     return 1 if failed and args.strict else 0
+
+
+def _in_order(done):
+    return sorted(done, key=lambda c: CHECKS.index(c.name))
+
+
+def _evaluate(name, mod, sz, results, figdir, t0, done, volume, extra):
+    """Judge one check on rank 0 (appended to ``done``); elsewhere nothing."""
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.rank == 0:
+        clean = dict(sz)
+        volume += [(name, k, r["summary"]["volume_error_max"]) for k, r in results.items()
+                   if r.get("summary", {}).get("volume_error_max") is not None]
+        if name == "conservation":
+            sz["volume_errors"] = list(volume)
+        try:
+            chk = mod.evaluate(results, sz, figdir)
+        except Exception as exc:  # noqa: BLE001 - a broken evaluation fails its check only
+            chk = CheckResult(name, mod.TITLE, error=f"{type(exc).__name__}: {exc}")
+            traceback.print_exc()
+        chk.wall_s = time.perf_counter() - t0
+        chk.numbers["sizes"] = clean
+        chk.numbers["task_wall_s"] = {k: r.get("wall_s") for k, r in results.items()}
+        if name == "conservation":
+            extra["fill_batch"] = dict(
+                network=f"{sz['N_fb']} x {sz['N_fb']}", seed=0, stop="percolation",
+                case="uncoupled (case A with mechanics = false)", ranks=1,
+                rows=chk.numbers.get("fill_batch", []))
+        done.append(chk)
 
 
 def main(argv=None):

@@ -44,7 +44,8 @@ def plan(sz):
                           series=("P_inj", "volume_error")))
     N = sz["N_fb"]
     for fb in sz["fbs"]:
-        cfg = dict(case="uncoupled", Nx=N, Ny=N, fill_batch=fb, snapshot_pv=0.0)
+        # dt_max (default: 10 pore volumes of injection) would cap fill_batch > 10.
+        cfg = dict(case="uncoupled", Nx=N, Ny=N, fill_batch=fb, snapshot_pv=0.0, dt_max=1e6)
         tasks.append(Task(f"fb{fb}", cfg=cfg, fields=("invaded",), post=_mask,
                           cost=estimate_s(N, 0.65, fill_batch=fb),
                           series=("P_inj", "volume_error")))

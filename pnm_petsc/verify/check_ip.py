@@ -60,10 +60,11 @@ def reference(N, seed, trapping, lam=0.9, keep_mask=False):
 def plan(sz):
     """The runs of this check."""
     N, tasks = sz["N"], []
-    for prefix, q, opts in (("sim", sz["q"], {"pressure_ksp_rtol": sz["rtol"]}),
-                            ("rate", sz["q_finite"], {})):
+    for prefix, q, opts, reals in (
+            ("sim", sz["q"], {"pressure_ksp_rtol": sz["rtol"]}, sz["realizations"]),
+            ("rate", sz["q_finite"], {}, sz.get("finite_realizations", sz["realizations"]))):
         for trap in (True, False):
-            for k in range(sz["realizations"]):
+            for k in range(reals):
                 cfg = dict(Nx=N, Ny=N, lam=0.9, seed=1000 + k, mu_in=0.0, mu_def=1e-3, q=q,
                            sigma=45e-3, mechanics=False, trapping=trap, snapshot_pv=0.0)
                 tasks.append(Task(f"{prefix}-{'trap' if trap else 'free'}-{k}", cfg=cfg,

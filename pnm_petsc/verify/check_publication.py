@@ -13,6 +13,7 @@ from .runs import Task
 from .sizes import estimate_s
 
 NAME, TITLE = "publication", "The publication's observations (MODEL.md section 11)"
+ANDERSON = 10  # couple_anderson of the runs on a solid softer than case A
 SERIES = ("t", "PV", "P_inj", "S", "u_max", "n_open", "volume_error", "V")
 
 
@@ -32,6 +33,8 @@ def _keep(res, ip=False):
 def _task(key, sz, cost_frac, fb=1, fields=("invaded",), ip=False, **cfg):
     N = sz["N"]
     spec = dict(case="A", Nx=N, Ny=N, snapshot_pv=0.0, fill_batch=fb, **cfg)
+    if fb > 1:  # dt_max (default: 10 pore volumes of injection) would cap fill_batch > 10
+        spec["dt_max"] = 1e6
     mech = spec.get("mechanics", True)
     return Task(key, cfg=spec, fields=fields, post=_keep, args=dict(ip=ip), series=SERIES,
                 cost=estimate_s(N, cost_frac, mechanics=mech, fill_batch=fb))
@@ -42,7 +45,10 @@ def plan(sz):
     tasks = [_task("A-past", sz, 1.0, stop=sz["stop_past"], ip=True,
                    fields=("invaded", "r0")),
              _task("uncoupled-past", sz, 1.0, stop=sz["stop_past"], mechanics=False)]
-    tasks += [_task(f"E{v:g}", sz, 0.7, E_star=v) for v in sz["stiffness"]]
+    # A solid softer than case A's slows the plain coupling loop to 20 - 100 iterations a
+    # step (E* = 50 kPa on 80 x 80); Anderson mixing reaches the same fixed point in ~14.
+    tasks += [_task(f"E{v:g}", sz, 0.7 if v >= 500e3 else 2.5, E_star=v,
+                    couple_anderson=ANDERSON if v < 500e3 else 0) for v in sz["stiffness"]]
     tasks += [_task(f"mu{v:g}", sz, 0.2 if v < 1e-3 else 0.5, mu_in=v)
               for v in sz["viscosity"]]
     tasks += [_task(f"q{v:g}", sz, 0.4, q=v, ip=True, fields=("invaded", "r0"))
@@ -60,7 +66,8 @@ def evaluate(results, sz, figdir):
     chk = CheckResult(NAME, TITLE, setup=(
         f"Case A (E* = 500 kPa, mu_in = 28 mPa s, q = 1e-6 m3/s, sigma = 45 mN/m, lam = 0.3) "
         f"on {N} x {N}, mechanics on, fill_batch = 1, seed 0, one run per parameter value: "
-        f"E* in {{{', '.join(f'{v:g}' for v in sz['stiffness'])}}} Pa, mu_in in "
+        f"E* in {{{', '.join(f'{v:g}' for v in sz['stiffness'])}}} Pa (below 500 kPa with "
+        f"couple_anderson = {ANDERSON}: the same fixed point, reached faster), mu_in in "
         f"{{{', '.join(f'{v:g}' for v in sz['viscosity'])}}} Pa s, q in "
         f"{{{', '.join(f'{v:g}' for v in sz['rates'])}}} m3/s (each besides case A); coupled "
         f"and uncoupled runs go on to {sz['stop_past']}; disorder: lam in "
