@@ -30,7 +30,8 @@ def _header(info, cases):
         f"{info.get('load_end', info['load_start'])[0]:.2f}"
         + (" (other processes competed for the cores: times are inflated, 2-rank ones most)."
            if max(info["load_start"][0], info.get("load_end", [0])[0]) > 0.5 else "."), "",
-        f"Case A physics, coupled. `fill_batch = max(1, pores // {s['fill_pores']})`; step cap "
+        f"Case A physics, coupled. `fill_batch = max(1, pores // {s['fill_pores']})` "
+        f"(with `dt_max = 1e6 s` when it exceeds 1, so that it is not capped); step cap "
         f"{s['max_steps_large']} at the largest size, growing as 1/pores below it; sizes "
         f"whose cap would reach {s['full_limit']} steps run to percolation; a case steps "
         f"for at most {s['case_budget']:g} s and 3/4 of its share of what is left of the "

@@ -175,3 +175,12 @@ def test_one_task_runs_and_reports(comm):
         assert res["fields"]["r"].shape == (2, 9, 9)
         assert res["fields"]["invaded"].sum() == np.isfinite(res["fields"]["t_invaded"]).sum()
         assert res["summary"]["percolated"] and res["series"]["volume_error"].max() < 1e-12
+
+
+def test_check_groups_cover_every_check_once_with_conservation_last():
+    from pnm_petsc.verify.__main__ import CHECKS, GROUPS
+
+    flat = [c for g in GROUPS for c in g]
+    assert sorted(flat) == sorted(CHECKS)
+    # conservation judges the volume balance of every other check's runs
+    assert flat[-1] == "conservation"
