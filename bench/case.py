@@ -165,13 +165,11 @@ def main(argv=None):
     import petsc_tools as pt
     from mpi4py import MPI
 
-    from pnm_petsc.config import resolve
+    from pnm_petsc.config import DT_MAX_UNCAPPED, resolve
     from pnm_petsc.simulation import Simulation
 
     stages = {n: PETSc.Log.Stage(n) for n in ("bench-loop", "bench-mech")}
-    # dt_max (default: 10 pore volumes of injection) would hold fill_batch > 10 to about
-    # 10 pores a step.
-    extra = ["dt_max=1e6"] if args.fill_batch > 1 else []
+    extra = [f"dt_max={DT_MAX_UNCAPPED:g}"] if args.fill_batch > 1 else []
     cfg = resolve(args.case, [f"Nx={args.nx}", f"Ny={args.ny}",
                               f"fill_batch={args.fill_batch}", f"max_steps={args.max_steps}",
                               *extra])

@@ -19,7 +19,7 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
-__all__ = ["FIELDS", "Config", "ConfigError", "describe_fields", "load_case",
+__all__ = ["DT_MAX_UNCAPPED", "FIELDS", "Config", "ConfigError", "describe_fields", "load_case",
            "parse_override", "resolve"]
 
 _STR_FIELDS = ("stop", "name")
@@ -106,6 +106,9 @@ _DEFAULTS = {
     "dt_max": lambda r: 10.0 * _pore_volume(r["a"], r["D"]) / r["q"],
     "k_stab": lambda r: 1e-6 * 2.0 * r["E_star"] * math.sqrt(r["a"] * r["h0"] / 2.0),
 }
+#: A ``dt_max`` (s) that never binds, for runs with ``fill_batch`` > 1: the default (the
+#: time to inject 10 pore volumes, MODEL.md section 8) holds a step to about 10 pores.
+DT_MAX_UNCAPPED = 1e6
 _STOP_FORM = "'percolation', 'pv:X' or 'time:X' with X > 0 (pore volumes or seconds)"
 
 

@@ -66,7 +66,7 @@ class Anderson:
             self._dG.append(gf - self._g)
             if len(self._dF) > self.depth:
                 del self._dF[0], self._dG[0]
-        self._f, self._g = f.copy(), gf.copy()
+        self._f, self._g = f, gf.copy()
         if not self._dF:
             return g.copy()
         dF = np.stack(self._dF)

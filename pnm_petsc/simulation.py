@@ -111,7 +111,7 @@ class Simulation:
         self._next_snapshot = cfg.snapshot_pv if cfg.snapshot_pv > 0 else np.inf
         self.pressure.set_state(self.kind, self.s, self.p_trapped)
         per_step = cfg.dt_max * cfg.q / cfg.Vp
-        if 1 < cfg.fill_batch > per_step and lat.mpi.rank == 0:
+        if cfg.fill_batch > max(1.0, per_step) and lat.mpi.rank == 0:
             warnings.warn(f"fill_batch = {cfg.fill_batch}, but dt_max = {cfg.dt_max:.3g} s "
                           f"injects only {per_step:.3g} pore volumes a step (dt_max q / Vp), "
                           f"so fewer pores fill a step: raise dt_max to let fill_batch act",

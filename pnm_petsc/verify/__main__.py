@@ -95,21 +95,21 @@ def run(args):
                 print(f"[verify] check {name}: {mods[name].TITLE} ...", flush=True)
             tasks += [dataclasses.replace(t, key=f"{name}:{t.key}")
                       for t in mods[name].plan(dict(table[name]))]
-        shared = run_tasks(tasks, label="+".join(names))
+        per_check = {name: {} for name in names}
+        for key, res in run_tasks(tasks, label="+".join(names)).items():
+            name, _, res["key"] = key.partition(":")
+            per_check[name][res["key"]] = res
         for name in names:
-            results = {k.partition(":")[2]: v for k, v in shared.items()
-                       if k.partition(":")[0] == name}
-            for r in results.values():
-                if "key" in r:
-                    r["key"] = r["key"].partition(":")[2]
-            _evaluate(name, mods[name], dict(table[name]), results, figdir, t0, done,
-                      volume, extra)
-            if root:
-                md, _ = write_report(args.out, _in_order(done),
-                                     _meta(args, world, time.perf_counter() - t_start), extra)
-                chk = done[-1]
-                print(f"[verify] check {name}: {'PASS' if chk.passed else 'FAIL'} "
-                      f"({chk.wall_s:.1f} s into its group); report {md}", flush=True)
+            if not root:
+                continue
+            chk = _evaluate(name, mods[name], dict(table[name]), per_check[name], figdir,
+                            volume, extra)
+            chk.wall_s = time.perf_counter() - t0
+            done.append(chk)
+            md, _ = write_report(args.out, sorted(done, key=lambda c: CHECKS.index(c.name)),
+                                 _meta(args, world, time.perf_counter() - t_start), extra)
+            print(f"[verify] check {name}: {'PASS' if chk.passed else 'FAIL'} "
+                  f"({chk.wall_s:.1f} s into its group); report {md}", flush=True)
         world.Barrier()
     failed = world.bcast(sum(not c.passed for c in done) if root else None)
     if root:
@@ -119,34 +119,26 @@ def run(args):
     return 1 if failed and args.strict else 0
 
 
-def _in_order(done):
-    return sorted(done, key=lambda c: CHECKS.index(c.name))
-
-
-def _evaluate(name, mod, sz, results, figdir, t0, done, volume, extra):
-    """Judge one check on rank 0 (appended to ``done``); elsewhere nothing."""
-    from mpi4py import MPI
-
-    if MPI.COMM_WORLD.rank == 0:
-        clean = dict(sz)
-        volume += [(name, k, r["summary"]["volume_error_max"]) for k, r in results.items()
-                   if r.get("summary", {}).get("volume_error_max") is not None]
-        if name == "conservation":
-            sz["volume_errors"] = list(volume)
-        try:
-            chk = mod.evaluate(results, sz, figdir)
-        except Exception as exc:  # noqa: BLE001 - a broken evaluation fails its check only
-            chk = CheckResult(name, mod.TITLE, error=f"{type(exc).__name__}: {exc}")
-            traceback.print_exc()
-        chk.wall_s = time.perf_counter() - t0
-        chk.numbers["sizes"] = clean
-        chk.numbers["task_wall_s"] = {k: r.get("wall_s") for k, r in results.items()}
-        if name == "conservation":
-            extra["fill_batch"] = dict(
-                network=f"{sz['N_fb']} x {sz['N_fb']}", seed=0, stop="percolation",
-                case="uncoupled (case A with mechanics = false)", ranks=1,
-                rows=chk.numbers.get("fill_batch", []))
-        done.append(chk)
+def _evaluate(name, mod, sz, results, figdir, volume, extra):
+    """Judge one check (rank 0); ``volume`` and ``extra`` gather what later checks use."""
+    sizes_used = dict(sz)
+    volume += [(name, k, r["summary"]["volume_error_max"]) for k, r in results.items()
+               if r.get("summary", {}).get("volume_error_max") is not None]
+    if name == "conservation":
+        sz["volume_errors"] = list(volume)
+    try:
+        chk = mod.evaluate(results, sz, figdir)
+    except Exception as exc:  # noqa: BLE001 - a broken evaluation fails its check only
+        chk = CheckResult(name, mod.TITLE, error=f"{type(exc).__name__}: {exc}")
+        traceback.print_exc()
+    chk.numbers["sizes"] = sizes_used
+    chk.numbers["task_wall_s"] = {k: r.get("wall_s") for k, r in results.items()}
+    if name == "conservation":
+        extra["fill_batch"] = dict(
+            network=f"{sz['N_fb']} x {sz['N_fb']}", seed=0, stop="percolation",
+            case="uncoupled (case A with mechanics = false)", ranks=1,
+            rows=chk.numbers.get("fill_batch", []))
+    return chk
 
 
 def main(argv=None):

@@ -11,6 +11,7 @@ import os
 
 import numpy as np
 
+from ..config import DT_MAX_UNCAPPED
 from . import figures as F
 from .ipref import order_from_times
 from .measures import is_monotone, jaccard
@@ -44,8 +45,8 @@ def plan(sz):
                           series=("P_inj", "volume_error")))
     N = sz["N_fb"]
     for fb in sz["fbs"]:
-        # dt_max (default: 10 pore volumes of injection) would cap fill_batch > 10.
-        cfg = dict(case="uncoupled", Nx=N, Ny=N, fill_batch=fb, snapshot_pv=0.0, dt_max=1e6)
+        cfg = dict(case="uncoupled", Nx=N, Ny=N, fill_batch=fb, snapshot_pv=0.0,
+                   dt_max=DT_MAX_UNCAPPED)
         tasks.append(Task(f"fb{fb}", cfg=cfg, fields=("invaded",), post=_mask,
                           cost=estimate_s(N, 0.65, fill_batch=fb),
                           series=("P_inj", "volume_error")))

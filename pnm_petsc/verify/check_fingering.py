@@ -8,6 +8,7 @@ affordable; a probe on a small network compares it with ``fill_batch = 1``.
 
 import os
 
+from ..config import DT_MAX_UNCAPPED
 from . import figures as F
 from .measures import INNER, boundary_fraction, fractal_dimension, jaccard, mean_std
 from .report import CheckResult, fmt, md_table
@@ -28,10 +29,10 @@ def _measure(res):
 
 
 def _cfg(N, mo, q, seed, fb):
-    # dt_max (default: the time to inject 10 pore volumes) would cap a fill_batch of 128
-    # at 10 pores a step: 4600 steps instead of 360 for the compact runs at 256 x 256.
+    # The default dt_max would hold the compact runs' fill_batch of 128 to ~10 pores a step.
     return dict(Nx=N, Ny=N, lam=0.3, seed=seed, mu_in=mo * MU_DEF, mu_def=MU_DEF, q=q,
-                sigma=45e-3, mechanics=False, fill_batch=fb, snapshot_pv=0.0, dt_max=1e6)
+                sigma=45e-3, mechanics=False, fill_batch=fb, snapshot_pv=0.0,
+                dt_max=DT_MAX_UNCAPPED)
 
 
 def plan(sz):

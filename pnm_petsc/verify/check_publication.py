@@ -6,6 +6,7 @@ ensemble with ``fill_batch`` > 1 (5); item 6 uses every coupled run. The items a
 in :mod:`.publication_items`.
 """
 
+from ..config import DT_MAX_UNCAPPED
 from . import publication_items as items
 from .measures import boundary_fraction, ip_overlap
 from .report import CheckResult
@@ -33,8 +34,8 @@ def _keep(res, ip=False):
 def _task(key, sz, cost_frac, fb=1, fields=("invaded",), ip=False, **cfg):
     N = sz["N"]
     spec = dict(case="A", Nx=N, Ny=N, snapshot_pv=0.0, fill_batch=fb, **cfg)
-    if fb > 1:  # dt_max (default: 10 pore volumes of injection) would cap fill_batch > 10
-        spec["dt_max"] = 1e6
+    if fb > 1:
+        spec["dt_max"] = DT_MAX_UNCAPPED
     mech = spec.get("mechanics", True)
     return Task(key, cfg=spec, fields=fields, post=_keep, args=dict(ip=ip), series=SERIES,
                 cost=estimate_s(N, cost_frac, mechanics=mech, fill_batch=fb))

@@ -11,8 +11,7 @@ realizations (2 - 3 minutes on 2 ranks).
 #: Sizes of the full run.
 FULL = {
     "ip": dict(N=128, realizations=3, q=1e-15, rtol="1e-12", q_finite=1e-13,
-               finite_realizations=1, ref_N=512,
-               ref_realizations=6,
+               finite_realizations=1, ref_N=512, ref_realizations=6,
                ref_trap_N=256, ref_trap_realizations=6),
     "fingering": dict(N=256, realizations=4, q=1e-4, fb_vf=4, fb_compact=128,
                       probe_N=64, probe_realizations=4),
