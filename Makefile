@@ -12,7 +12,7 @@ export OMPI_MCA_mpi_yield_when_idle := 1
 # One thread per rank: MPI ranks are the parallelism.
 export OMP_NUM_THREADS := 1
 MPIEXEC ?= mpiexec
-DEBIAN_PACKAGES := python3-petsc4py-real libpetsc-real-dev python3-mpi4py python3-h5py-mpi \
+DEBIAN_PACKAGES := python3-petsc4py python3-petsc4py-real libpetsc-real-dev python3-mpi4py python3-h5py-mpi \
                    python3-scipy python3-numpy python3-matplotlib python3-venv python3-pip \
                    openmpi-bin shellcheck
 

@@ -165,8 +165,8 @@ def main(argv=None):
     import petsc_tools as pt
     from mpi4py import MPI
 
-    from pnm_petsc.config import DT_MAX_UNCAPPED, resolve
-    from pnm_petsc.simulation import Simulation
+    from pnm_petsc.model.config import DT_MAX_UNCAPPED, resolve
+    from pnm_petsc.solver.simulation import Simulation
 
     stages = {n: PETSc.Log.Stage(n) for n in ("bench-loop", "bench-mech")}
     extra = [f"dt_max={DT_MAX_UNCAPPED:g}"] if args.fill_batch > 1 else []
@@ -249,7 +249,7 @@ def main(argv=None):
     res["mem_mb"]["total"] = pt.peak_rss_mb(mpi)
     if args.write_output:
         try:
-            from pnm_petsc.output import RunWriter
+            from pnm_petsc.running.output import RunWriter
 
             res["output"] = output_timing(sim, mpi, RunWriter)
         except Exception as exc:  # noqa: BLE001 - the writer's API may change; report it

@@ -7,11 +7,10 @@ bad input costs nothing and exits with status 2 on every rank (printed once).
 import argparse
 import os
 import sys
-import time
 
-from .config import ConfigError, describe_fields, resolve
-
-EXIT_BAD_INPUT, EXIT_RUN_FAILED = 2, 3
+from .model.config import ConfigError, describe_fields, resolve
+from .model.errors import EXIT_BAD_INPUT, EXIT_OK
+from .running.entry import collective_main, quiet_broken_pipe, rank_from_env, split_petsc_args
 
 USAGE = """\
 python -m pnm_petsc [run] [CASE.toml] [--set KEY=VALUE ...] [--out RUN.h5] [PETSc options]
@@ -30,47 +29,6 @@ the mechanics solver -mech_ (a SNES: -mech_snes_monitor, -mech_snes_linesearch_t
 
 Configuration keys (TOML case files and --set; MODEL.md names):
 """
-
-
-def _rank_from_env():
-    """This process's MPI rank, read from the launcher's environment (MPI is not started)."""
-    for var in ("OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK", "MV2_COMM_WORLD_RANK",
-                "SLURM_PROCID"):
-        if var in os.environ:
-            try:
-                return int(os.environ[var])
-            except ValueError:
-                pass
-    return 0
-
-
-def split_petsc_args(argv):
-    """Split ``argv`` into ``(ours, petsc)``: PETSc options start with one dash.
-
-    A PETSc option takes the next word as its value unless that word is itself an option.
-    """
-    ours, petsc = [], []
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a.startswith("-") and not a.startswith("--") and a != "-h" and len(a) > 1 \
-                and not _is_number(a):
-            petsc.append(a)
-            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _is_number(argv[i + 1])):
-                petsc.append(argv[i + 1])
-                i += 1
-        else:
-            ours.append(a)
-        i += 1
-    return ours, petsc
-
-
-def _is_number(text):
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def build_parser():
@@ -99,12 +57,12 @@ def build_parser():
 
 #: Post-processing commands: ``module:function`` taking the remaining arguments.
 TOOLS = {
-    "plot": "plotting:plot_main",
-    "compare": "plotting:compare_main",
-    "regimes": "plotting:regimes_main",
-    "xdmf": "xdmf:xdmf_main",
-    "study": "study:study_main",
-    "aggregate": "aggregate:aggregate_main",
+    "plot": "post.plotting:plot_main",
+    "compare": "post.plotting:compare_main",
+    "regimes": "post.plotting:regimes_main",
+    "xdmf": "post.xdmf:xdmf_main",
+    "study": "running.study:study_main",
+    "aggregate": "post.aggregate:aggregate_main",
 }
 
 #: Keys a restart may change (run control); the physics stays that of the checkpoint.
@@ -112,8 +70,15 @@ RESTART_KEYS = ("stop", "max_steps", "snapshot_pv", "checkpoint_every_s", "coupl
 
 
 def main(argv=None):
-    """Entry point; returns the exit status."""
-    argv = sys.argv[1:] if argv is None else list(argv)
+    """Entry point; returns the exit status. A closed stdout (``| head``) ends it quietly."""
+    try:
+        return _main(sys.argv[1:] if argv is None else list(argv))
+    except BrokenPipeError:
+        quiet_broken_pipe()
+        return 1
+
+
+def _main(argv):
     if argv and argv[0] in TOOLS:
         import importlib
 
@@ -121,15 +86,15 @@ def main(argv=None):
         return getattr(importlib.import_module(f".{module}", __package__), func)(argv[1:])
     ours, petsc_args = split_petsc_args(argv)
     args = build_parser().parse_args(ours)
-    root = _rank_from_env() == 0
+    root = rank_from_env() == 0
     if args.version:
-        from . import __version__
+        from .model.version import __version__
 
         if root:
             print(__version__)
-        return 0
+        return EXIT_OK
     if args.command == "info":
-        from .info import print_info
+        from .post.info import print_info
 
         return print_info(args.target)
     try:
@@ -152,7 +117,7 @@ def main(argv=None):
 
 def restart_config(path, overrides):
     """The configuration stored in a checkpointed run file, with run-control overrides."""
-    from .config import FIELDS, Config, parse_override
+    from .model.config import FIELDS, Config, parse_override
 
     try:
         import h5py
@@ -216,22 +181,11 @@ def _check_writable(out):
 
 
 def _run(cfg, out, petsc_args, progress_every, restart, argv):
-    import petsc4py
+    def go():
+        from petsc4py import PETSc
 
-    petsc4py.init([sys.argv[0]] + petsc_args)
-    from petsc4py import PETSc
+        from .running.runner import execute
 
-    from .runner import execute
+        return execute(cfg, out, PETSc.COMM_WORLD, restart, progress_every, argv).status
 
-    comm = PETSc.COMM_WORLD
-    mpi = comm.tompi4py()
-    try:
-        return execute(cfg, out, comm, restart, progress_every, argv).status
-    except Exception:  # noqa: BLE001 - any other failure must not leave ranks waiting
-        import traceback
-
-        sys.stderr.write(f"[rank {mpi.rank}] " + traceback.format_exc())
-        sys.stderr.flush()
-        time.sleep(0.2)
-        mpi.Abort(1)
-    return 1
+    return collective_main(go, petsc_args)

@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from pnm_petsc.aggregate import (
+from pnm_petsc.post.aggregate import (
     LOG_SPAN,
     QUANTITIES,
     aggregate_main,
@@ -23,7 +23,7 @@ from pnm_petsc.aggregate import (
     quantity_figure,
     summary_figure,
 )
-from pnm_petsc.io import RunFile
+from pnm_petsc.post.reader import RunFile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWEPT = ("lam",)
@@ -283,7 +283,7 @@ def test_aggregate_defaults_to_the_study_directory(study, tmp_path):
     copy = tmp_path / "copy"
     copy.mkdir()
     write_index(str(copy), rows)  # no study.h5: nothing is known about absent rows
-    proc = subprocess.run([sys.executable, "-m", "pnm_petsc.aggregate", str(copy),
+    proc = subprocess.run([sys.executable, "-m", "pnm_petsc.post.aggregate", str(copy),
                            "--no-plots"], capture_output=True, text=True, cwd=ROOT, env=_env(),
                           timeout=60)
     assert proc.returncode == 0, proc.stderr
@@ -359,7 +359,7 @@ def test_bad_input(study, tmp_path, capsys):
     msg = _bad([str(good), "--by", "mu"], capsys)
     assert "--by mu" in msg and "swept: lam" in msg
     # not a directory, and the same through the command line
-    proc = subprocess.run([sys.executable, "-m", "pnm_petsc.aggregate",
+    proc = subprocess.run([sys.executable, "-m", "pnm_petsc.post.aggregate",
                            str(good / "index.csv")], capture_output=True, text=True, cwd=ROOT,
                           env=_env(), timeout=60)
     assert proc.returncode == 2 and proc.stderr.startswith("error: ") \

@@ -1,4 +1,4 @@
-"""Tests for pnm_petsc.config: defaults, validation messages, case files, overrides."""
+"""Tests for pnm_petsc.model.config: defaults, validation messages, case files, overrides."""
 
 import ast
 import math
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from pnm_petsc.config import (
+from pnm_petsc.model.config import (
     FIELDS,
     Config,
     ConfigError,
@@ -268,7 +268,7 @@ def test_missing_and_malformed_case_files(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_case(missing)
     assert info.value.field is None
-    assert str(info.value) == f"case file '{missing}' not found"
+    assert str(info.value).startswith(f"case file '{missing}' not found (presets: A, B,")
     bad = tmp_path / "bad.toml"
     bad.write_text("lam = = 0.3\n")
     with pytest.raises(ConfigError) as info:
@@ -334,7 +334,7 @@ def test_config_error_pickles():
 
 
 def test_config_module_imports_only_stdlib_and_numpy():
-    src = (ROOT / "pnm_petsc" / "config.py").read_text()
+    src = (ROOT / "pnm_petsc" / "model" / "config.py").read_text()
     roots = set()
     for node in ast.walk(ast.parse(src)):
         if isinstance(node, ast.Import):

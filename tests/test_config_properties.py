@@ -8,7 +8,7 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from pnm_petsc.config import FIELDS, Config, ConfigError  # noqa: E402
+from pnm_petsc.model.config import FIELDS, Config, ConfigError  # noqa: E402
 
 POSITIVE = ("a", "mu_def", "q", "E_star", "dt_max", "k_stab", "couple_rtol", "haines_drop")
 NON_NEGATIVE = ("mu_in", "sigma", "snapshot_pv", "checkpoint_every_s")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from pnm_petsc.config import Config
-from pnm_petsc.simulation import Simulation
+from pnm_petsc.model.config import Config
+from pnm_petsc.solver.simulation import Simulation
 
 
 def run(**kw):
@@ -110,7 +110,7 @@ def test_snes_options_prefix_and_failure_is_loud():
     opts.setValue("mech_snes_max_it", 1)
     opts.setValue("mech_snes_rtol", 1e-14)
     try:
-        from pnm_petsc.errors import ConvergenceError
+        from pnm_petsc.model.errors import ConvergenceError
 
         with pytest.raises(ConvergenceError, match="mechanics SNES.*reason -?\\d+"):
             run(Nx=8, Ny=8)
@@ -132,7 +132,7 @@ def test_past_percolation_the_outlet_can_take_the_whole_flow():
 def test_anderson_solves_a_slow_linear_fixed_point_in_few_iterations():
     from mpi4py import MPI
 
-    from pnm_petsc.coupling import Anderson
+    from pnm_petsc.solver.coupling import Anderson
 
     # x -> M x + b with rates up to 0.99: the plain iteration needs ~2000 iterations for
     # 1e-9; Anderson (depth 10) takes ~30 (12 distinct rates, a window of 10).
@@ -190,7 +190,7 @@ def test_anderson_falls_back_to_the_last_equilibrium():
 
 
 def test_trial_radii_reject_unphysical_displacements(soft_plain_and_anderson):
-    from pnm_petsc.errors import PhysicsError
+    from pnm_petsc.model.errors import PhysicsError
 
     sim = soft_plain_and_anderson[1][0]
     u = sim.mech.u.getArray(readonly=True).copy()

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from pnm_petsc.assembly import StencilMatrix
-from pnm_petsc.config import Config
-from pnm_petsc.lattice import Lattice
-from pnm_petsc.simulation import Simulation, predicted_change
+from pnm_petsc.model.config import Config
+from pnm_petsc.solver.assembly import StencilMatrix
+from pnm_petsc.solver.lattice import Lattice
+from pnm_petsc.solver.simulation import Simulation, predicted_change
 
 
 def test_predicted_change_scales_with_the_pressure_change():
@@ -110,7 +110,7 @@ def test_active_set_settles_where_all_at_once_updates_cycle():
 
 
 def test_unresolvable_rate_raises_instead_of_stalling():
-    from pnm_petsc.errors import PhysicsError
+    from pnm_petsc.model.errors import PhysicsError
 
     cfg = Config.from_dict(dict(Nx=32, Ny=32, lam=0.9, mu_in=0.0, q=1e-15, mechanics=False,
                                 max_steps=400))

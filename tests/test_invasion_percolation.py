@@ -5,8 +5,8 @@ import pytest
 from helpers import invasion_percolation
 from petsc4py import PETSc
 
-from pnm_petsc.config import Config
-from pnm_petsc.simulation import Simulation
+from pnm_petsc.model.config import Config
+from pnm_petsc.solver.simulation import Simulation
 
 
 @pytest.mark.parametrize("trapping", [True, False])

@@ -1,4 +1,4 @@
-"""pnm_petsc.io.RunFile (and ``info``) against h5py reads of real run files."""
+"""pnm_petsc.post.reader.RunFile (and ``info``) against h5py reads of real run files."""
 
 import shutil
 import subprocess
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import ROOT, run_cli
 
-from pnm_petsc.info import print_info
-from pnm_petsc.io import RunFile, RunFileError, Snapshot
+from pnm_petsc.post.info import print_info
+from pnm_petsc.post.reader import RunFile, RunFileError, Snapshot
 
 # Past percolation (so 'percolation' and 'end' differ), with a few Haines jumps recorded.
 CASE = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--set",
@@ -195,7 +195,7 @@ def test_status_failed_and_incomplete(run1, tmp_path):
 def test_reads_a_file_still_open_for_writing(run1, tmp_path):
     # A live run holds its .partial file open for writing (HDF5 locks it).
     live = _copy(run1, tmp_path / "live.h5.partial")
-    code = ("import sys; from pnm_petsc.io import RunFile; "
+    code = ("import sys; from pnm_petsc.post.reader import RunFile; "
             f"r = RunFile({str(live)!r}); print(len(r.snapshots), r.snapshot(-1)['s'].shape)")
     plain = f"import h5py; h5py.File({str(live)!r}, 'r')"
     env = {"PYTHONPATH": ROOT, "PATH": "/usr/bin"}
@@ -273,7 +273,8 @@ def test_the_spy_sees_eager_reads(run1, reads):
 
 
 def test_io_and_info_import_neither_petsc_nor_mpi(run1):
-    code = ("import sys; from pnm_petsc.io import RunFile; from pnm_petsc.info import print_info; "
+    code = ("import sys; from pnm_petsc.post.reader import RunFile; "
+            "from pnm_petsc.post.info import print_info; "
             f"r = RunFile({str(run1)!r}); r.snapshot(-1).fields(); r.timeseries['t']; "
             f"print_info({str(run1)!r}); "
             "bad = [m for m in ('petsc4py', 'mpi4py') if m in sys.modules]; "

@@ -18,9 +18,9 @@ from scipy.optimize import brentq, fsolve
 petsc4py.init(sys.argv[:1])  # harmless if already initialised
 from petsc4py import PETSc  # noqa: E402
 
-from pnm_petsc.errors import ConvergenceError, PhysicsError  # noqa: E402
-from pnm_petsc.lattice import Lattice, grid_view  # noqa: E402
-from pnm_petsc.mechanics import MechanicsProblem  # noqa: E402
+from pnm_petsc.model.errors import ConvergenceError, PhysicsError  # noqa: E402
+from pnm_petsc.solver.lattice import Lattice, grid_view  # noqa: E402
+from pnm_petsc.solver.mechanics import MechanicsProblem  # noqa: E402
 
 A = 1e-3  # particle radius (m)
 D = 2e-3  # cell depth (m)
@@ -32,7 +32,7 @@ F0 = C_HERTZ * H0**1.5  # force at h0: 0.0149 N
 
 
 def hertz(h):
-    """Hand Hertz force (independent of pnm_petsc.physics)."""
+    """Hand Hertz force (independent of pnm_petsc.model.physics)."""
     return C_HERTZ * max(h, 0.0) ** 1.5
 
 

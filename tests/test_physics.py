@@ -1,4 +1,4 @@
-"""Tests for the pure functions of pnm_petsc.physics against hand and analytic values."""
+"""Tests for the pure functions of pnm_petsc.model.physics against hand and analytic values."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from pnm_petsc.physics import (
+from pnm_petsc.model.physics import (
     conductance,
     e_star_from,
     effective_viscosity,

@@ -1,4 +1,4 @@
-"""Figures: ``plot``, ``compare``, ``regimes`` (pnm_petsc.plotting) on small run files."""
+"""Figures: ``plot``, ``compare``, ``regimes`` (pnm_petsc.post.plotting) on small run files."""
 
 import os
 import shutil
@@ -12,9 +12,9 @@ h5py = pytest.importorskip("h5py")
 pytest.importorskip("matplotlib")
 from PIL import Image  # noqa: E402 - after the skips (Pillow comes with matplotlib)
 
-from pnm_petsc import plotting  # noqa: E402
-from pnm_petsc.io import RunFile  # noqa: E402
-from pnm_petsc.plotting_io import classify_pattern, select_snapshot, spacing  # noqa: E402
+from pnm_petsc.post import plotting  # noqa: E402
+from pnm_petsc.post.plotting_io import classify_pattern, select_snapshot, spacing  # noqa: E402
+from pnm_petsc.post.reader import RunFile  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=12", "--progress", "0"]
@@ -81,7 +81,7 @@ def _copy_with_open_contacts(src, dst):
 
 # ------------------------------------------------------------------ import
 def test_import_needs_no_petsc_mpi_or_matplotlib():
-    code = ("import sys, pnm_petsc.plotting; "
+    code = ("import sys, pnm_petsc.post.plotting; "
             "bad = [m for m in ('petsc4py', 'mpi4py', 'matplotlib') if m in sys.modules]; "
             "print(bad); sys.exit(1 if bad else 0)")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_env(),
@@ -117,7 +117,7 @@ def test_plot_writes_three_legible_figures(runs, tmp_path):
 
 
 def test_pattern_geometry_colours_and_default_magnification(runs):
-    from pnm_petsc.plotting_maps import pattern_map
+    from pnm_petsc.post.plotting_maps import pattern_map
 
     with RunFile(runs["base"]) as run:
         key = run.snapshot("percolation")
@@ -146,7 +146,7 @@ def test_pattern_geometry_colours_and_default_magnification(runs):
 
 
 def test_open_contacts_are_red_segments_between_nodes(runs, tmp_path):
-    from pnm_petsc.plotting_maps import OPEN_COLOUR, displacement_map, pattern_map
+    from pnm_petsc.post.plotting_maps import OPEN_COLOUR, displacement_map, pattern_map
 
     path = str(tmp_path / "open.h5")
     key = _copy_with_open_contacts(runs["base"], path)
@@ -173,7 +173,7 @@ def test_open_contacts_are_red_segments_between_nodes(runs, tmp_path):
 
 
 def test_open_contacts_match_the_snapshot_counts(runs):
-    from pnm_petsc.plotting_maps import pattern_map
+    from pnm_petsc.post.plotting_maps import pattern_map
 
     counts = []
     with RunFile(runs["pv"]) as run:
@@ -207,7 +207,7 @@ def test_snapshot_choice_and_movie(runs, tmp_path, capsys):
 
 
 def test_pressure_curve_marks_percolation_and_haines(runs):
-    from pnm_petsc.plotting_curves import pressure_curves
+    from pnm_petsc.post.plotting_curves import pressure_curves
 
     with RunFile(runs["q9"]) as run:
         n_haines = len(run.haines["step"])
@@ -344,7 +344,7 @@ def test_bad_input_exits_2_with_one_line(runs, tmp_path, capsys):
 
 def test_bad_input_from_the_command_line_has_no_traceback(tmp_path):
     missing = str(tmp_path / "nope.h5")
-    proc = subprocess.run([sys.executable, "-m", "pnm_petsc.plotting", "plot", missing],
+    proc = subprocess.run([sys.executable, "-m", "pnm_petsc.post.plotting", "plot", missing],
                           cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip() == f"error: {missing}: no such file"

@@ -5,10 +5,10 @@ import pytest
 from helpers import net_fluxes, throat_radius
 from petsc4py import PETSc
 
-from pnm_petsc.config import Config
-from pnm_petsc.physics import conductance, entry_pressure
-from pnm_petsc.pressure import FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED
-from pnm_petsc.simulation import Simulation
+from pnm_petsc.model.config import Config
+from pnm_petsc.model.physics import conductance, entry_pressure
+from pnm_petsc.solver.pressure import FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED
+from pnm_petsc.solver.simulation import Simulation
 
 
 def make_sim(**kw):
@@ -137,7 +137,7 @@ def test_throat_radii_used_by_the_solver_are_the_network_radii():
 
 
 def test_no_path_and_no_meniscus_that_can_move_stops_with_a_message():
-    from pnm_petsc.errors import PhysicsError
+    from pnm_petsc.model.errors import PhysicsError
 
     sim = make_sim(Nx=8, Ny=8)
     # Every pore but the inlet holds trapped fluid: nothing can flow, nothing can move.

@@ -8,7 +8,7 @@ import sys
 import pytest
 from conftest import MPI_ENV, ROOT, run_cli
 
-from pnm_petsc.study import derive_seed, load_study
+from pnm_petsc.running.study import derive_seed, load_study
 
 STUDY = """
 name = "t"

@@ -108,8 +108,8 @@ def test_ip_trapping_on_a_constructed_network():
 
 
 def test_serial_radii_are_the_simulator_realization(comm):
-    from pnm_petsc.config import Config
-    from pnm_petsc.simulation import Simulation
+    from pnm_petsc.model.config import Config
+    from pnm_petsc.solver.simulation import Simulation
 
     cfg = Config.from_dict(dict(Nx=8, Ny=6, lam=0.7, seed=5, mechanics=False))
     sim = Simulation(cfg, comm)

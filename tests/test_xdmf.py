@@ -1,4 +1,4 @@
-"""pnm_petsc.xdmf: the ParaView view of a run file, loaded back with VTK's XDMF reader."""
+"""pnm_petsc.post.xdmf: the ParaView view of a run file, loaded back with VTK's XDMF reader."""
 
 import os
 import shutil
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import ROOT, run_cli
 
-from pnm_petsc.io import RunFileError
-from pnm_petsc.xdmf import mesh_path, quad_topology, write_xdmf, xdmf_main
+from pnm_petsc.post.reader import RunFileError
+from pnm_petsc.post.xdmf import mesh_path, quad_topology, write_xdmf, xdmf_main
 
 # Past percolation, stopping at PV 0.6: the 'end' snapshot repeats 'pv0.6' (same step).
 CASE = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--set",
@@ -250,10 +250,10 @@ def _cli(args, tmp_path):
 def test_module_command_line(run, tmp_path):
     target = tmp_path / "copy.h5"
     shutil.copy(run, target)
-    proc = _cli(["pnm_petsc.xdmf", str(target)], tmp_path)
+    proc = _cli(["pnm_petsc.post.xdmf", str(target)], tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "copy.xdmf").is_file() and (tmp_path / "copy-mesh.hdf5").is_file()
-    proc = _cli(["pnm_petsc.xdmf", str(tmp_path / "missing.h5")], tmp_path)
+    proc = _cli(["pnm_petsc.post.xdmf", str(tmp_path / "missing.h5")], tmp_path)
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
 
 

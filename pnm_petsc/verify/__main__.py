@@ -16,7 +16,7 @@ import sys
 import time
 import traceback
 
-from ..cli import split_petsc_args
+from ..running.entry import collective_main, split_petsc_args
 from .report import CheckResult, write_report
 from .sizes import ESTIMATE_MIN, sizes
 
@@ -50,7 +50,7 @@ def parse(argv):
 def _meta(args, world, wall):
     from petsc4py import PETSc
 
-    from ..provenance import _git_commit, now
+    from ..running.provenance import _git_commit, now
 
     mode = "quick (reduced sizes: a test of the machinery, not the verification)" \
         if args.quick else "full"
@@ -144,18 +144,7 @@ def _evaluate(name, mod, sz, results, figdir, volume, extra):
 def main(argv=None):
     """Entry point: parse, initialise PETSc, run; any uncaught error aborts every rank."""
     args, petsc = parse(sys.argv[1:] if argv is None else argv)
-    import petsc4py
-
-    petsc4py.init([sys.argv[0]] + petsc)
-    from mpi4py import MPI
-
-    try:
-        return run(args)
-    except Exception:  # noqa: BLE001 - never leave the other ranks waiting
-        sys.stderr.write(f"[rank {MPI.COMM_WORLD.rank}] " + traceback.format_exc())
-        sys.stderr.flush()
-        MPI.COMM_WORLD.Abort(1)
-    return 1
+    return collective_main(lambda: run(args), petsc)
 
 
 if __name__ == "__main__":

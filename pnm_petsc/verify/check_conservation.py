@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-from ..config import DT_MAX_UNCAPPED
+from ..model.config import DT_MAX_UNCAPPED
 from . import figures as F
 from .ipref import order_from_times
 from .measures import is_monotone, jaccard

@@ -8,7 +8,7 @@ affordable; a probe on a small network compares it with ``fill_batch = 1``.
 
 import os
 
-from ..config import DT_MAX_UNCAPPED
+from ..model.config import DT_MAX_UNCAPPED
 from . import figures as F
 from .measures import INNER, boundary_fraction, fractal_dimension, jaccard, mean_std
 from .report import CheckResult, fmt, md_table

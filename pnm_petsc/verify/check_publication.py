@@ -6,7 +6,7 @@ ensemble with ``fill_batch`` > 1 (5); item 6 uses every coupled run. The items a
 in :mod:`.publication_items`.
 """
 
-from ..config import DT_MAX_UNCAPPED
+from ..model.config import DT_MAX_UNCAPPED
 from . import publication_items as items
 from .measures import boundary_fraction, ip_overlap
 from .report import CheckResult

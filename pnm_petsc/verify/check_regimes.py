@@ -4,7 +4,7 @@ Each run's pattern is classified from measured indicators (:func:`.classify.clas
 saturation at percolation and overlap with the invasion-percolation cluster of the same
 network) and compared, cell by cell, with the Lenormand et al. (1988) domain in which its
 measured ``(log Mo, log Ca)`` falls (the approximate polygons of
-:mod:`pnm_petsc.plotting_regimes`). ``Ca`` is the simulator's (MODEL.md section 9).
+:mod:`pnm_petsc.post.plotting_regimes`). ``Ca`` is the simulator's (MODEL.md section 9).
 """
 
 import math
@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 
-from ..plotting_regimes import CLASS_COLOURS, LENORMAND_1988, MARKERS, REGIME_COLOURS
+from ..post.plotting_regimes import CLASS_COLOURS, LENORMAND_1988, MARKERS, REGIME_COLOURS
 from . import figures as F
 from .classify import agrees, classify, lenormand_domain
 from .measures import boundary_fraction, ip_overlap, order_distance_correlation

@@ -1,14 +1,14 @@
 """Pattern classes from measured indicators, and the Lenormand et al. (1988) domains.
 
-The domains are the approximate polygons of :mod:`pnm_petsc.plotting_regimes`.
+The domains are the approximate polygons of :mod:`pnm_petsc.post.plotting_regimes`.
 """
 
 import math
 
 import numpy as np
 
-from ..plotting_io import PATTERNS, S_COMPACT
-from ..plotting_regimes import LENORMAND_1988
+from ..post.plotting_io import PATTERNS, S_COMPACT
+from ..post.plotting_regimes import LENORMAND_1988
 
 __all__ = ["IP_OVERLAP_CAPILLARY", "BOUNDARY_COMPACT", "classify", "lenormand_domain", "agrees",
            "DOMAIN_OF"]
@@ -38,10 +38,10 @@ def classify(ind):
     Returns
     -------
     str
-        ``"compact"`` if ``S_p`` > 0.5 (:data:`pnm_petsc.plotting_io.S_COMPACT`) or
+        ``"compact"`` if ``S_p`` > 0.5 (:data:`pnm_petsc.post.plotting_io.S_COMPACT`) or
         ``boundary`` < :data:`BOUNDARY_COMPACT`, else ``"capillary fingering"`` if
         ``ip_overlap`` >= :data:`IP_OVERLAP_CAPILLARY`, else ``"viscous fingering"`` (one of
-        :data:`pnm_petsc.plotting_io.PATTERNS`).
+        :data:`pnm_petsc.post.plotting_io.PATTERNS`).
     """
     s = float(ind.get("S_p", float("nan")))
     b = float(ind.get("boundary", float("nan")))
@@ -71,7 +71,7 @@ def lenormand_domain(log_mo, log_ca, domains=None):
     ----------
     log_mo, log_ca : float
     domains : dict, optional
-        ``name -> polygon``; default :data:`pnm_petsc.plotting_regimes.LENORMAND_1988`.
+        ``name -> polygon``; default :data:`pnm_petsc.post.plotting_regimes.LENORMAND_1988`.
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""Spread the tasks of a check over the ranks, as :func:`pnm_petsc.study.farm` does.
+"""Spread the tasks of a check over the ranks, as :func:`pnm_petsc.running.study.farm` does.
 
 Tasks with ``ranks = 0`` run one after the other on every rank of ``COMM_WORLD``; the
 others run on one-rank groups, each rank taking the next task from a shared counter (MPI

@@ -12,7 +12,7 @@ _INVADED = "#2166ac"
 
 def plt():
     """pyplot on the Agg backend."""
-    from ..plotting_maps import use_agg
+    from ..post.plotting_maps import use_agg
 
     return use_agg()
 

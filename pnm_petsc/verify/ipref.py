@@ -67,7 +67,7 @@ def pore_throats(r_nodes):
 def serial_radii(Nx, Ny, seed, lam, rbar=0.5e-3):
     """The realization ``(seed, Nx, Ny, lam, rbar)`` of the simulator, drawn serially.
 
-    The same global edge indices as :func:`pnm_petsc.lattice.initial_radii`, so the
+    The same global edge indices as :func:`pnm_petsc.solver.lattice.initial_radii`, so the
     network is the one a run with that seed sees, without PETSc.
 
     Parameters
@@ -83,7 +83,7 @@ def serial_radii(Nx, Ny, seed, lam, rbar=0.5e-3):
     ndarray
         ``(2, Nx+1, Ny+1)``; entries of edges that do not exist hold ``rbar``.
     """
-    from ..physics import uniform_from_index
+    from ..model.physics import uniform_from_index
 
     I, J = np.meshgrid(np.arange(Nx + 1), np.arange(Ny + 1), indexing="ij")
     r = np.full((2, Nx + 1, Ny + 1), float(rbar))

@@ -1,6 +1,6 @@
 """One task of the verification: a simulation run (or a plain function) on a communicator.
 
-A simulation task builds :class:`pnm_petsc.simulation.Simulation` directly (no run file),
+A simulation task builds :class:`pnm_petsc.solver.simulation.Simulation` directly (no run file),
 steps it to its stop condition and returns, on the communicator's rank 0, a dict with the
 summary, chosen time series, chosen fields gathered to global ``[i, j]`` order at the end
 (and at percolation when the run goes on past it), the wall time and any error. Needs
@@ -29,7 +29,7 @@ class Task:
         Unique name (the result's key).
     cfg : dict, optional
         Configuration: ``case`` (a case file or preset name, optional) plus keys of
-        :class:`pnm_petsc.config.Config`. Absent for function tasks.
+        :class:`pnm_petsc.model.config.Config`. Absent for function tasks.
     fn : callable, optional
         A function task: ``fn(**args)`` returns the result dict (rank 0 of a 1-rank group).
     args : dict
@@ -71,8 +71,8 @@ class Task:
 
 
 def make_config(spec):
-    """A validated :class:`~pnm_petsc.config.Config` from a task's ``cfg`` dict."""
-    from ..config import Config, load_case
+    """A validated :class:`~pnm_petsc.model.config.Config` from a task's ``cfg`` dict."""
+    from ..model.config import Config, load_case
 
     spec = dict(spec)
     case = spec.pop("case", None)
@@ -83,7 +83,7 @@ def make_config(spec):
 
 def _gather(sim, names):
     """Requested fields in global order on the run's rank 0 (None elsewhere)."""
-    from ..pressure import TRAPPED
+    from ..solver.pressure import TRAPPED
 
     lat = sim.lat
     pores, nodes = sim.fields()
@@ -140,8 +140,8 @@ def execute(task, comm):
             res = dict(status="failed", error=f"{type(exc).__name__}: {exc}")
         res.update(key=task.key, wall_s=time.perf_counter() - t0, ranks=mpi.size)
         return res if mpi.rank == 0 else None
-    from ..errors import PnmError
-    from ..simulation import Simulation
+    from ..model.errors import PnmError
+    from ..solver.simulation import Simulation
 
     cfg = make_config(task.cfg)
     _options(task.opts, True)

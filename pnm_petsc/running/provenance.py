@@ -6,7 +6,7 @@ import socket
 import subprocess
 import sys
 
-from . import __version__
+from ..model.version import __version__
 
 
 def _git_commit():

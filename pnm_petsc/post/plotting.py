@@ -6,8 +6,9 @@
 status (0 done, 2 bad input: one ``error:`` line naming the file and the problem).
 
 Importing this module imports neither PETSc, mpi4py nor matplotlib; matplotlib's Agg backend
-is selected inside the figure functions. Run files are read with :class:`pnm_petsc.io.RunFile`
-(h5py, read-only, on one process); a :class:`~pnm_petsc.io.RunFileError` is reported like
+is selected inside the figure functions. Run files are read with
+:class:`pnm_petsc.post.reader.RunFile`
+(h5py, read-only, on one process); a :class:`~pnm_petsc.post.reader.RunFileError` is reported like
 any other bad input.
 """
 
@@ -15,7 +16,7 @@ import argparse
 import os
 import sys
 
-from .io import RunFile, RunFileError  # noqa: F401 - the public API of the figures
+from ..model.errors import EXIT_BAD_INPUT, EXIT_OK
 from .plotting_io import (  # noqa: F401 - the public API of the figures
     PATTERNS,
     PlotError,
@@ -25,16 +26,16 @@ from .plotting_io import (  # noqa: F401 - the public API of the figures
     pattern_indicators,
     select_snapshot,
 )
+from .reader import RunFile, RunFileError  # noqa: F401 - the public API of the figures
 from .toolargs import HelpShown, ToolParser, UsageError
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
 #: Resolution of the PNGs (dots per inch); the movie uses 0.6 of it.
 DPI = 130
 
 
 def _fail(exc):
     """One ``error:`` line on stderr; the exit status for bad input. A
-    :class:`~pnm_petsc.io.RunFileError` names its file already (as ``'FILE' ...``)."""
+    :class:`~pnm_petsc.post.reader.RunFileError` names its file already (as ``'FILE' ...``)."""
     print(f"error: {exc}", file=sys.stderr)
     return EXIT_BAD_INPUT
 
@@ -294,12 +295,12 @@ def regimes_main(argv):
 
 
 def main(argv=None):
-    """``python -m pnm_petsc.plotting {plot|compare|regimes} ...`` (for use before the CLI
+    """``python -m pnm_petsc.post.plotting {plot|compare|regimes} ...`` (for use before the CLI
     dispatches to the three commands)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     cmds = {"plot": plot_main, "compare": compare_main, "regimes": regimes_main}
     if not argv or argv[0] not in cmds:
-        return _fail(PlotError("usage: python -m pnm_petsc.plotting {plot|compare|regimes} "
+        return _fail(PlotError("usage: python -m pnm_petsc.post.plotting {plot|compare|regimes} "
                                "ARGS (see --help of each)"))
     return cmds[argv[0]](argv[1:])
 

@@ -1,4 +1,8 @@
-"""Errors the simulator raises, each carrying what a user needs to act on it."""
+"""Errors the simulator raises, each carrying what a user needs to act on it, and the exit
+statuses of every command (defined here once)."""
+
+#: Exit statuses of ``python -m pnm_petsc`` and its tools (README, "Exit status").
+EXIT_OK, EXIT_BAD_INPUT, EXIT_RUN_FAILED, EXIT_CHECKPOINTED = 0, 2, 3, 4
 
 
 class PnmError(RuntimeError):

@@ -12,7 +12,7 @@ figure per quantity (``aggregate-<Q>.png``, error bars = standard error) and the
 ``aggregate.png``, and prints a Markdown table. No PETSc and no MPI: h5py for ``study.h5``
 only, matplotlib (Agg) for the figures.
 
->>> from pnm_petsc.aggregate import aggregate_rows
+>>> from pnm_petsc.post.aggregate import aggregate_rows
 >>> rows = [{"lam": "0.1", "status": "complete", "S_p": "0.5"},
 ...         {"lam": "0.1", "status": "complete", "S_p": "0.7"},
 ...         {"lam": "0.1", "status": "failed", "S_p": ""}]
@@ -28,13 +28,13 @@ import sys
 
 import numpy as np
 
+from ..model.errors import EXIT_BAD_INPUT, EXIT_OK
 from .toolargs import HelpShown, ToolParser, UsageError
 
 __all__ = ["aggregate_main", "aggregate_rows", "aggregate_study", "read_index",
            "quantity_figure", "summary_figure", "markdown_table", "AggregateError",
            "QUANTITIES", "FIXED_COLUMNS"]
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 #: Quantities aggregated, with their units (axis labels).
 QUANTITIES = {
@@ -249,7 +249,7 @@ def read_study_attrs(directory):
     try:
         import h5py
 
-        from .io import _attrs
+        from .reader import _attrs
 
         with h5py.File(path, "r") as f:
             return _attrs(f)
@@ -320,7 +320,7 @@ def _key_label(key):
     unit = KEY_UNITS.get(key)
     if unit is None:
         try:  # the configuration's own description, e.g. "injection rate (m^3/s)"
-            from .config import _SPEC
+            from ..model.config import _SPEC
 
             desc = _SPEC[key][5]
             unit = desc[desc.index("(") + 1:desc.index(")")] if "(" in desc else "-"

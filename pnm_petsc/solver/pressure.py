@@ -13,10 +13,10 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from ..model.errors import ConvergenceError, PhysicsError
+from ..model.physics import conductance, effective_viscosity, entry_pressure
 from .assembly import StencilMatrix
-from .errors import ConvergenceError, PhysicsError
 from .lattice import Lattice, grid_view
-from .physics import conductance, effective_viscosity, entry_pressure
 from .solver_defaults import DIRECT_MAX_PORES, SERIAL_DIRECT_MAX_PORES, with_defaults
 
 # Pore kinds, one number per pore so that one ghost exchange carries the whole state.

@@ -1,6 +1,6 @@
 """Reading run files in postprocessing scripts: :class:`RunFile` (h5py only, no PETSc, no MPI).
 
->>> from pnm_petsc.io import RunFile
+>>> from pnm_petsc.post.reader import RunFile
 >>> with RunFile("runs/out/small.h5") as run:
 ...     P, PV = run.timeseries["P_inj"], run.timeseries["PV"]
 ...     snap = run.snapshot("percolation")

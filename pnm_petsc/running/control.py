@@ -3,7 +3,7 @@
 Batch systems send SIGTERM (or a requested SIGUSR1, e.g. SLURM ``--signal=USR1@300``)
 before killing a job. The handler only sets a flag; after the current step every rank
 learns of it through one reduction, the run writes a checkpoint and stops with
-:data:`EXIT_CHECKPOINTED`, saying how to resume.
+:data:`~pnm_petsc.model.errors.EXIT_CHECKPOINTED`, saying how to resume.
 """
 
 import os
@@ -11,8 +11,6 @@ import signal
 import time
 
 from mpi4py import MPI
-
-EXIT_CHECKPOINTED = 4
 
 
 def _max2(a, b, _datatype=None):
@@ -78,7 +76,7 @@ class RunControl:
         self.signum = signum
 
     def __call__(self, sim):
-        from .simulation import PC_REFRESH_STEPS
+        from ..solver.simulation import PC_REFRESH_STEPS
 
         if self.fault and self.fault == (self.mpi.rank, sim.step) and \
                 self.fault_name in (None, sim.cfg.name):

@@ -4,10 +4,15 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from ..model.errors import ConvergenceError, PhysicsError
+from ..model.physics import (
+    hertz_force,
+    hertz_force_stiffness,
+    hertz_stiffness,
+    radius_from_contraction,
+)
 from .assembly import StencilMatrix
-from .errors import ConvergenceError, PhysicsError
 from .lattice import grid_view
-from .physics import hertz_force, hertz_force_stiffness, hertz_stiffness, radius_from_contraction
 from .solver_defaults import DIRECT_MAX_PORES, with_defaults
 
 

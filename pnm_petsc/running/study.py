@@ -18,7 +18,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from .config import FIELDS, ConfigError, load_case, parse_override, resolve
+from ..model.config import FIELDS, ConfigError, find_case, load_case, parse_override, resolve
+from ..model.errors import EXIT_BAD_INPUT, EXIT_CHECKPOINTED, EXIT_OK, EXIT_RUN_FAILED
 
 try:
     import tomllib
@@ -68,7 +69,7 @@ class Study:
 
 def derive_seed(study_seed, point, realization):
     """Seed of a run: a hash of the study seed, the grid point and the realization."""
-    from .physics import uniform_from_index
+    from ..model.physics import uniform_from_index
 
     u = uniform_from_index(study_seed, [point * 1_000_003 + realization])[0]
     return int(u * 2**53)
@@ -123,7 +124,7 @@ def load_study(path):
     base_path = None
     if base is not None:
         base_path = _case_path(str(base), path)
-        load_case(base_path)  # raises a ConfigError naming it
+        load_case(base_path)
     points = list(itertools.product(*grid.values())) if grid else [()]
     runs = []
     for p, values in enumerate(points):
@@ -152,14 +153,8 @@ def _toml(v):
 
 
 def _case_path(base, study_path):
-    if os.path.isfile(base):
-        return base
-    for cand in (os.path.join(os.path.dirname(study_path), base),
-                 os.path.join("runs", "cases", base + ".toml"),
-                 os.path.join("runs", "cases", base)):
-        if os.path.isfile(cand):
-            return cand
-    return base  # load_case says it is missing
+    # Relative to the study file first, then as every command finds a case (find_case).
+    return str(find_case(base, near=[os.path.dirname(study_path)]))
 
 
 def _file_status(path):
@@ -182,8 +177,8 @@ def farm(study, out_dir, ranks_per_run, write_index_files=True):
     from mpi4py import MPI
     from petsc4py import PETSc
 
-    from .control import EXIT_CHECKPOINTED, RunControl
-    from .runner import EXIT_RUN_FAILED, execute
+    from .control import RunControl
+    from .runner import execute
 
     world = MPI.COMM_WORLD
     if world.size % ranks_per_run:
@@ -270,7 +265,7 @@ def farm(study, out_dir, ranks_per_run, write_index_files=True):
         print(f"study {study.name}: {done}/{len(rows)} complete, {failed} failed, "
               f"{time.perf_counter() - t0:.1f} s on {n_groups} group(s) of {ranks_per_run}; "
               f"index: {os.path.join(out_dir, 'index.csv')}", flush=True)
-        code = EXIT_CHECKPOINTED if interrupted else (EXIT_RUN_FAILED if failed else 0)
+        code = EXIT_CHECKPOINTED if interrupted else (EXIT_RUN_FAILED if failed else EXIT_OK)
         if write_index_files and done:
             _aggregate(out_dir)
     group.Free()
@@ -281,7 +276,7 @@ def _record_crash(path, run, exc):
     """A run that died on an unexpected error in a one-rank group: note it in its file."""
     import h5py
 
-    from .runner import EXIT_RUN_FAILED, Outcome
+    from .runner import Outcome
 
     error = f"{type(exc).__name__}: {exc}"
     partial = path + ".partial"
@@ -298,7 +293,7 @@ def _record_crash(path, run, exc):
 
 def _aggregate(out_dir):
     """Statistics and plots of the study so far; a failure here fails no run."""
-    from .aggregate import aggregate_main
+    from ..post.aggregate import aggregate_main
 
     try:
         aggregate_main([out_dir])
@@ -365,7 +360,7 @@ def write_index(study, out_dir, results):
 # ---------------------------------------------------------------------------- command line
 def study_main(argv):
     """``python -m pnm_petsc study STUDY.toml [--ranks-per-run R] [--out DIR] ...``."""
-    from .cli import _rank_from_env, split_petsc_args
+    from .entry import collective_main, rank_from_env, split_petsc_args
 
     ours, petsc_args = split_petsc_args(list(argv))
     p = argparse.ArgumentParser(prog="python -m pnm_petsc study",
@@ -377,7 +372,7 @@ def study_main(argv):
     p.add_argument("--only", type=int, default=None, metavar="K",
                    help="run only run K of the list (job arrays)")
     args = p.parse_args(ours)
-    root = _rank_from_env() == 0
+    root = rank_from_env() == 0
     try:
         study = load_study(args.study)
         if args.ranks_per_run < 1:
@@ -389,7 +384,7 @@ def study_main(argv):
     except ConfigError as exc:
         if root:
             print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     if args.dry_run:
         if root:
             for run in study.runs:
@@ -399,21 +394,9 @@ def study_main(argv):
     if args.only is not None:
         study.runs = [study.runs[args.only]]
     out_dir = args.out or os.path.join("runs", "out", study.name)
-    import petsc4py
-
-    petsc4py.init([sys.argv[0]] + petsc_args)
-    from mpi4py import MPI
-
-    try:
-        # A job-array task writes its run file only: the plain command builds the index.
-        return farm(study, out_dir, args.ranks_per_run, write_index_files=args.only is None)
-    except Exception:  # noqa: BLE001 - a failure outside a run must not leave ranks waiting
-        import traceback
-
-        sys.stderr.write(f"[rank {MPI.COMM_WORLD.rank}] " + traceback.format_exc())
-        sys.stderr.flush()
-        MPI.COMM_WORLD.Abort(1)
-    return 1
+    # A job-array task writes its run file only: the plain command builds the index.
+    return collective_main(lambda: farm(study, out_dir, args.ranks_per_run,
+                                        write_index_files=args.only is None), petsc_args)
 
 
 __all__ = ["load_study", "derive_seed", "farm", "write_index", "study_main", "parse_override"]

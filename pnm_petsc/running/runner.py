@@ -7,14 +7,12 @@ sub-communicator per group). Needs PETSc initialised by the caller.
 import sys
 from dataclasses import dataclass, field
 
-from .control import EXIT_CHECKPOINTED, Interrupted, RunControl
-from .errors import PnmError
+from ..model.errors import EXIT_CHECKPOINTED, EXIT_OK, EXIT_RUN_FAILED, PnmError
+from ..solver.simulation import Simulation
+from .control import Interrupted, RunControl
 from .output import RunWriter
+from .progress import Progress, summary_table
 from .provenance import provenance
-from .report import Progress, summary_table
-from .simulation import Simulation
-
-EXIT_OK, EXIT_RUN_FAILED = 0, 3
 
 
 @dataclass
@@ -103,7 +101,7 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
 
 def write_xdmf_quietly(out, verbose=True):
     """ParaView file next to the run file; a failure here costs the run nothing."""
-    from .xdmf import write_xdmf
+    from ..post.xdmf import write_xdmf
 
     try:
         path = write_xdmf(out)

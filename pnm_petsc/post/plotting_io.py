@@ -1,12 +1,13 @@
-"""What the figures need of a run file, on top of :class:`pnm_petsc.io.RunFile`, and the
-pattern classifier (no matplotlib, no PETSc).
+"""What the figures need of a run file, on top of :class:`pnm_petsc.post.reader.RunFile`, and
+the pattern classifier (no matplotlib, no PETSc).
 
-Every file access goes through :class:`pnm_petsc.io.RunFile` (h5py, read-only, datasets read
-on first use). This module only adds what is specific to the figures: :func:`open_run` (the
-groups a figure needs, and errors as one ``FILE: problem`` line, :class:`PlotError`), the
-choice of a snapshot from a command-line spec (:func:`select_snapshot`), summary values as
-floats (:func:`stat`), and the pattern indicators and classifier. Groups the figures do not
-use (``/provenance``, ``/checkpoint``, ...) are ignored.
+Every file access goes through :class:`~pnm_petsc.post.reader.RunFile` (h5py, read-only,
+datasets read on first use). This module only adds what is specific to the figures:
+:func:`open_run` (the groups a figure needs, and errors as one ``FILE: problem`` line,
+:class:`PlotError`), the choice of a snapshot from a command-line spec
+(:func:`select_snapshot`), summary values as floats (:func:`stat`), and the pattern
+indicators and classifier. Groups the figures do not use (``/provenance``,
+``/checkpoint``, ...) are ignored.
 """
 
 import math
@@ -14,7 +15,7 @@ import os
 
 import numpy as np
 
-from .io import RunFile, RunFileError, Snapshot
+from .reader import RunFile, RunFileError, Snapshot
 
 #: Groups a run file must have for the figures.
 REQUIRED_GROUPS = ("config", "snapshots", "timeseries", "summary")
@@ -38,7 +39,7 @@ class PlotError(Exception):
 
 
 def file_problem(path, exc):
-    """A :class:`~pnm_petsc.io.RunFileError` as the figures' one line ``FILE: problem``."""
+    """A :class:`~pnm_petsc.post.reader.RunFileError` as the figures' one line ``FILE: problem``."""
     path = os.fspath(path)
     if not os.path.lexists(path):
         return f"{path}: no such file"
@@ -49,7 +50,7 @@ def file_problem(path, exc):
 
 
 def open_run(path, need=REQUIRED_GROUPS):
-    """Open a run file for the figures: a :class:`pnm_petsc.io.RunFile`.
+    """Open a run file for the figures: a :class:`pnm_petsc.post.reader.RunFile`.
 
     Parameters
     ----------
@@ -131,7 +132,7 @@ def percolated(run):
 
 # ------------------------------------------------------------------ snapshots
 def snapshots(run):
-    """The run's :class:`~pnm_petsc.io.Snapshot` list (:class:`PlotError` if empty)."""
+    """The run's :class:`~pnm_petsc.post.reader.Snapshot` list (:class:`PlotError` if empty)."""
     snaps = run.snapshots
     if not snaps:
         raise PlotError(f"{run.path}: the run file has no snapshots")
@@ -139,10 +140,10 @@ def snapshots(run):
 
 
 def select_snapshot(run, spec=None):
-    """The :class:`~pnm_petsc.io.Snapshot` for ``spec``: a label (``percolation``, ``end``,
+    """The :class:`~pnm_petsc.post.reader.Snapshot` for ``spec``: a label (``percolation``, ``end``,
     ``pv0.5``; the last with that label), an index ``K`` (negative from the end) or a group
     name ``0007``; default: the percolation snapshot if there is one, else the last. A
-    :class:`~pnm_petsc.io.Snapshot` is returned as it is."""
+    :class:`~pnm_petsc.post.reader.Snapshot` is returned as it is."""
     if isinstance(spec, Snapshot):
         return spec
     snaps = snapshots(run)
@@ -190,7 +191,7 @@ def count_menisci(s, trapped):
 
 def pattern_indicators(run):
     """The measured indicators :func:`classify_pattern` uses, read from a
-    :class:`pnm_petsc.io.RunFile`.
+    :class:`pnm_petsc.post.reader.RunFile`.
 
     Returns a dict: ``S_p``, ``S_end``, ``percolated``, ``Ca``, ``Mo`` (summary),
     ``trapped_fraction`` (trapped pores / invaded pores, final snapshot) and

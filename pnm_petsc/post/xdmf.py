@@ -32,10 +32,9 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from .io import RunFile, RunFileError, reference_node_xy
+from ..model.errors import EXIT_BAD_INPUT
+from .reader import RunFile, RunFileError, reference_node_xy
 from .toolargs import HelpShown, ToolParser, UsageError
-
-EXIT_BAD_INPUT = 2
 
 # numpy dtype kind + itemsize -> XDMF NumberType
 _NUMBER_TYPES = {("f", 4): "Float", ("f", 8): "Float", ("i", 1): "Char", ("u", 1): "UChar",
@@ -92,7 +91,7 @@ def write_xdmf(h5_path, xdmf_path=None):
     """Write the ParaView view of run file ``h5_path``; returns the path of the XDMF file.
 
     ``xdmf_path`` defaults to ``RUN.xdmf`` next to ``RUN.h5``; the sidecar ``<xdmf>-mesh.hdf5``
-    goes next to the XDMF file. Raises :class:`~pnm_petsc.io.RunFileError` for a file that
+    goes next to the XDMF file. Raises :class:`~pnm_petsc.post.reader.RunFileError` for a file that
     is not a run file or has no snapshots, :class:`OSError` if the outputs cannot be written.
     Both outputs are written to temporary names and renamed, so they are never half-written.
     """

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from mpi4py import MPI
 
+from ..model.errors import ConvergenceError, PhysicsError
 from .coupling import Anderson
-from .errors import ConvergenceError, PhysicsError
 from .lattice import Lattice, grid_view, initial_radii
 from .mechanics import MechanicsProblem
 from .pressure import FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED, PressureProblem
@@ -77,7 +77,7 @@ class Simulation:
     comm : PETSc.Comm
         Communicator of this run.
     writer : object, optional
-        Receives ``snapshot(sim, label)`` calls (see :mod:`pnm_petsc.output`).
+        Receives ``snapshot(sim, label)`` calls (see :mod:`pnm_petsc.running.output`).
     progress : callable, optional
         ``progress(sim)`` called after every step (rank 0 prints from it).
     """
@@ -447,7 +447,7 @@ class Simulation:
         """Everything a restart needs beyond the series: ``(scalars, fields)``.
 
         ``fields`` maps a dataset name to ``(kind, owned values, dtype)`` for
-        :class:`pnm_petsc.output.FieldIO`.
+        :class:`pnm_petsc.solver.fieldio.FieldIO`.
         """
         lat, pr = self.lat, self.pressure
         perc = {f"perc_{k}": v for k, v in self.record.percolation.items()}
@@ -477,7 +477,7 @@ class Simulation:
         """
         import h5py
 
-        from .output import FieldIO
+        from .fieldio import FieldIO
 
         lat, pr = self.lat, self.pressure
         io = FieldIO(lat, parallel=False)

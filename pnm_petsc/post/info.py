@@ -3,9 +3,8 @@
 import math
 import sys
 
-from .io import RunFile, RunFileError
-
-EXIT_BAD_INPUT = 2
+from ..model.errors import EXIT_BAD_INPUT
+from .reader import RunFile, RunFileError
 
 
 def _fmt(value):

@@ -100,7 +100,7 @@ def _line_widths(n):
 
 
 def _title(run, snap, extra):
-    """Title of a map of ``snap`` (a :class:`~pnm_petsc.io.Snapshot`)."""
+    """Title of a map of ``snap`` (a :class:`~pnm_petsc.post.reader.Snapshot`)."""
     Nx, Ny = run.Nx, run.Ny
     S = float(np.sum(snap["s"]) / (Nx * Ny))
     pv = float(snap.PV) if snap.PV is not None else float("nan")
@@ -146,9 +146,9 @@ def pattern_map(run, snap, magnify=None, path=None, dpi=130, edges=True, _u_max=
 
     Parameters
     ----------
-    run : pnm_petsc.io.RunFile
-    snap : pnm_petsc.io.Snapshot or str or int
-        The snapshot, or a spec for :func:`~pnm_petsc.plotting_io.select_snapshot`
+    run : pnm_petsc.post.reader.RunFile
+    snap : pnm_petsc.post.reader.Snapshot or str or int
+        The snapshot, or a spec for :func:`~pnm_petsc.post.plotting_io.select_snapshot`
         (``"percolation"``, ``"end"``, an index, a group name).
     magnify : float, optional
         Displacement magnification; default: :func:`default_magnify` of this snapshot.

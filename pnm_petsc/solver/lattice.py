@@ -13,7 +13,7 @@ access is plain slicing.
 import numpy as np
 from petsc4py import PETSc
 
-from .physics import uniform_from_index
+from ..model.physics import uniform_from_index
 
 # Directions of a pore's four throats, in the order used by every (4, nx, ny) array.
 WEST, EAST, SOUTH, NORTH = 0, 1, 2, 3

@@ -19,11 +19,13 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
-__all__ = ["DT_MAX_UNCAPPED", "FIELDS", "Config", "ConfigError", "describe_fields", "load_case",
-           "parse_override", "resolve"]
+__all__ = ["CASES_DIR", "DT_MAX_UNCAPPED", "FIELDS", "Config", "ConfigError", "case_names",
+           "describe_fields", "find_case", "load_case", "parse_override", "resolve"]
 
 _STR_FIELDS = ("stop", "name")
-_CASES_DIR = Path(__file__).resolve().parents[1] / "runs" / "cases"
+#: The shipped presets (``runs/cases`` in a checkout links here, so they install with the
+#: package and ``Config.from_case("A")`` works from any directory).
+CASES_DIR = Path(__file__).resolve().parent / "cases"
 
 
 class ConfigError(ValueError):
@@ -367,14 +369,51 @@ def _merge(base: Mapping, layer: Mapping) -> dict:
     return out
 
 
+def case_names() -> list[str]:
+    """Names of the shipped case presets (``A`` ... ``T``, ``inviscid``, ``small``, ...)."""
+    return sorted(p.stem for p in CASES_DIR.glob("*.toml"))
+
+
+def find_case(name: str | Path, near: Sequence[str | Path] = ()) -> Path:
+    """The case file a name means: the one rule every command and the API use.
+
+    Parameters
+    ----------
+    name : str or Path
+        A path to a case file; or a name looked up, with and without ``.toml``, in each
+        directory of `near` (e.g. a study file's directory), then among the presets
+        (`case_names`), so ``"A"``, ``"A.toml"`` and ``"runs/cases/A.toml"`` all find
+        case A.
+    near : sequence of str or Path
+        Directories searched before the presets.
+
+    Raises
+    ------
+    ConfigError
+        No such file or preset (the message lists the presets).
+    """
+    p = Path(name)
+    if p.is_file():
+        return p
+    stem = p.name[:-5] if p.name.endswith(".toml") else p.name
+    for d in near:
+        for cand in (Path(d) / p, Path(d) / f"{stem}.toml"):
+            if cand.is_file():
+                return cand
+    preset = CASES_DIR / f"{stem}.toml"
+    if len(p.parts) == 1 and preset.is_file():
+        return preset
+    raise ConfigError(None, f"case file '{name}' not found (presets: "
+                            f"{', '.join(case_names())})")
+
+
 def load_case(path: str | Path) -> dict:
     """Read a flat TOML case file.
 
     Parameters
     ----------
     path : str or Path
-        The file; a bare preset name such as ``"A"`` also finds ``runs/cases/A.toml``
-        when no such file exists.
+        The file, or a preset name (see `find_case`).
 
     Returns
     -------
@@ -386,12 +425,7 @@ def load_case(path: str | Path) -> dict:
     ConfigError
         Missing or unreadable file, malformed TOML, a nested table or an unknown key.
     """
-    p = Path(path)
-    if not p.is_file():
-        preset = _CASES_DIR / f"{p.name}.toml"
-        if len(p.parts) != 1 or p.suffix or not preset.is_file():
-            raise ConfigError(None, f"case file '{path}' not found")
-        p = preset
+    p = find_case(path)
     try:
         with p.open("rb") as fh:
             data = tomllib.load(fh)

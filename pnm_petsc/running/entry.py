@@ -1,0 +1,121 @@
+"""What every MPI entry point shares: argument splitting, the launcher's rank before MPI
+starts, and the wrapper that initialises PETSc and never leaves ranks waiting.
+
+``python -m pnm_petsc`` (run and study) and ``python -m pnm_petsc.verify`` all go through
+:func:`collective_main`; it is the only place outside a caller's own script where
+``petsc4py.init`` is called.
+"""
+
+import os
+import sys
+import time
+import traceback
+
+_RANK_VARS = ("OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK", "MV2_COMM_WORLD_RANK",
+              "SLURM_PROCID")
+
+
+def rank_from_env():
+    """This process's MPI rank, read from the launcher's environment (MPI is not started).
+
+    Used to print a bad-input message once before any MPI call; 0 when not launched by
+    an MPI launcher.
+    """
+    for var in _RANK_VARS:
+        if var in os.environ:
+            try:
+                return int(os.environ[var])
+            except ValueError:
+                pass
+    return 0
+
+
+def is_number(text):
+    """Whether ``text`` parses as a float (``-1e-3`` is a value, not an option)."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def split_petsc_args(argv):
+    """Split ``argv`` into ``(ours, petsc)``: PETSc options start with one dash.
+
+    A PETSc option takes the next word as its value unless that word is itself an option.
+    """
+    ours, petsc = [], []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a.startswith("-") and not a.startswith("--") and a != "-h" and len(a) > 1 \
+                and not is_number(a):
+            petsc.append(a)
+            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or is_number(argv[i + 1])):
+                petsc.append(argv[i + 1])
+                i += 1
+        else:
+            ours.append(a)
+        i += 1
+    return ours, petsc
+
+
+def init_petsc(petsc_args=()):
+    """``petsc4py.init`` with these options, unless PETSc is already initialised.
+
+    Returns
+    -------
+    bool
+        True if this call initialised PETSc (the options were taken).
+    """
+    import petsc4py
+
+    if _petsc_initialised():
+        return False
+    petsc4py.init([sys.argv[0]] + list(petsc_args))
+    return True
+
+
+def _petsc_initialised():
+    mod = sys.modules.get("petsc4py.PETSc")
+    return mod is not None and bool(mod.Sys.isInitialized())
+
+
+def quiet_broken_pipe():
+    """After stdout's reader went away (``... | head``): send the rest to /dev/null, so the
+    interpreter's final flush does not print a second traceback."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except OSError:
+        pass
+
+
+def collective_main(func, petsc_args=()):
+    """Initialise PETSc with ``petsc_args``, run ``func()`` on every rank, return its status.
+
+    Any exception on any rank prints its traceback once (with the rank) and aborts every
+    rank of ``COMM_WORLD``: a failure on one rank must never leave the others waiting in
+    a collective. A closed stdout (``| head``) ends the command quietly.
+    """
+    init_petsc(petsc_args)
+    from mpi4py import MPI
+
+    world = MPI.COMM_WORLD
+    try:
+        return func()
+    except BrokenPipeError:
+        quiet_broken_pipe()
+        if world.size > 1:
+            world.Abort(1)
+        return 1
+    except Exception:  # noqa: BLE001 - any other failure must not leave ranks waiting
+        sys.stderr.write(f"[rank {world.rank}] " + traceback.format_exc())
+        sys.stderr.flush()
+        time.sleep(0.2)  # lets the launcher forward the traceback before the abort
+        world.Abort(1)
+    return 1
+
+
+__all__ = ["rank_from_env", "split_petsc_args", "is_number", "init_petsc",
+           "collective_main", "quiet_broken_pipe"]
