@@ -12,15 +12,21 @@ export OMPI_MCA_mpi_yield_when_idle := 1
 # One thread per rank: MPI ranks are the parallelism.
 export OMP_NUM_THREADS := 1
 MPIEXEC ?= mpiexec
-DEBIAN_PACKAGES := python3-petsc4py python3-petsc4py-real libpetsc-real-dev python3-mpi4py python3-h5py-mpi \
-                   python3-scipy python3-numpy python3-matplotlib python3-venv python3-pip \
-                   openmpi-bin shellcheck
+# python3-petsc4py is the selector that provides `import petsc4py`: only a Recommends of
+# python3-petsc4py-real3.18, so --no-install-recommends would leave it out. The test
+# tests/test_install.py checks that every module the code imports comes from this list.
+DEBIAN_PACKAGES := python3-petsc4py python3-petsc4py-real libpetsc-real-dev python3-mpi4py \
+                   python3-h5py-mpi python3-scipy python3-numpy python3-matplotlib \
+                   python3-venv python3-pip openmpi-bin shellcheck
+# From PyPI, into the venv: the test tools (vtk's XDMF reader checks the ParaView files).
+PIP_TEST_PACKAGES := "pytest>=7" ruff hypothesis "vtk==9.7.2"
 
-.PHONY: install system-packages venv test lint run bench verify clean help
+.PHONY: install system-packages venv test test-fresh lint run bench verify clean help
 
 help:
 	@echo "make install   Debian packages (as root), a venv with system site packages, the package"
 	@echo "make test      the test suite (pytest, under 10 minutes on 2 cores)"
+	@echo "make test-fresh  make install + make test in a new minimal Debian 12 root (root only)"
 	@echo "make run       the default case (case A, 80 x 80) on NP=$(NP) ranks"
 	@echo "make lint      ruff"
 	@echo "make bench     performance benchmark, 64^2 to 1024^2 (about 40 min; bench/RESULTS.md)"
@@ -45,12 +51,17 @@ system-packages:
 venv:
 	@test -x $(PY) || /usr/bin/python3 -m venv --system-site-packages $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
-	$(PY) -m pip install -q --disable-pip-version-check "pytest>=7" ruff hypothesis "vtk==9.7.2"
+	$(PY) -m pip install -q --disable-pip-version-check $(PIP_TEST_PACKAGES)
 	$(PY) -c "import petsc4py; petsc4py.init(); from petsc4py import PETSc; import pnm_petsc; \
 	  print('pnm_petsc', pnm_petsc.__version__, 'with PETSc', '.'.join(map(str, PETSc.Sys.getVersion())))"
 
 test:
 	$(PY) -m pytest -q tests
+
+# The README's two commands on a fresh machine: a minimal Debian 12 root (mmdebstrap),
+# the committed HEAD cloned into it, `make install` and `make test` run there by chroot.
+test-fresh:
+	bash .ci/test-fresh
 
 lint:
 	$(VENV)/bin/ruff check pnm_petsc tests

@@ -162,3 +162,40 @@ def test_valid_extremes_run_to_percolation(extreme, tmp_path):
         assert f["summary"].attrs["status"] == "complete"
         assert bool(f["summary"].attrs["percolated"])
         assert f["summary"].attrs["volume_error_max"] < 1e-12
+
+
+def _closed_stdout(args):
+    """Run ``python -m pnm_petsc ARGS`` with stdout a pipe whose reader is already gone
+    (as in ``... | head`` once head has exited): every write raises EPIPE."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import MPI_ENV, ROOT
+
+    read, write = os.pipe()
+    os.close(read)
+    env = dict(os.environ, **MPI_ENV)
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    try:
+        return subprocess.run([sys.executable, "-m", "pnm_petsc", *args], stdout=write,
+                              stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env,
+                              timeout=120)
+    finally:
+        os.close(write)
+
+
+@pytest.mark.parametrize("tool", ["info", "help", "dry-run"])
+def test_a_closed_pipe_ends_a_command_quietly(tool, tmp_path):
+    if tool == "info":
+        out = tmp_path / "run.h5"
+        run_cli(["run", "runs/cases/small.toml", "--set", "Nx=6", "--set", "Ny=6",
+                 "--progress", "0", "--out", str(out)])
+        args = ["info", str(out)]
+    elif tool == "help":
+        args = ["--help"]
+    else:
+        args = ["study", "runs/studies/disorder-small.toml", "--dry-run"]
+    proc = _closed_stdout(args)
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+    assert proc.returncode == 1  # not 0: the output did not reach its reader
