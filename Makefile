@@ -21,7 +21,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-petsc4py-real libpetsc-real-dev pyth
 # From PyPI, into the venv: the test tools (vtk's XDMF reader checks the ParaView files).
 PIP_TEST_PACKAGES := "pytest>=7" ruff hypothesis "vtk==9.7.2"
 
-.PHONY: install system-packages venv test test-fresh lint run bench verify clean help
+.PHONY: install system-packages venv test test-fresh test-slurm lint run bench verify clean help
 
 help:
 	@echo "make install   Debian packages (as root), a venv with system site packages, the package"
@@ -29,7 +29,7 @@ help:
 	@echo "make test-fresh  make install + make test in a new minimal Debian 12 root (root only)"
 	@echo "make run       the default case (case A, 80 x 80) on NP=$(NP) ranks"
 	@echo "make lint      ruff"
-	@echo "make bench     performance benchmark, 64^2 to 1024^2 (about 40 min; bench/RESULTS.md)"
+	@echo "make bench     performance benchmark, 64^2 to 1024^2, then run-file I/O (about 50 min; bench/RESULTS.md)"
 	@echo "make verify    verification report (under an hour; runs/verification/REPORT.md)"
 
 install: system-packages venv
@@ -63,6 +63,12 @@ test:
 test-fresh:
 	bash .ci/test-fresh
 
+# The batch scripts of runs/cluster/ against a real SLURM: a one-node cluster on this host
+# (slurm-wlm and munge, installed if missing), started for tests/test_slurm.py and stopped
+# after it, also on failure or Ctrl-C (about 5 minutes; runs/cluster/README.md).
+test-slurm:
+	bash runs/cluster/localhost/cluster.sh run -- $(PY) -m pytest -q -m slurm tests/test_slurm.py
+
 lint:
 	$(VENV)/bin/ruff check pnm_petsc tests
 
@@ -72,6 +78,7 @@ run:
 # Not part of `make test`: long, and their figures depend on an idle machine.
 bench:
 	$(PY) bench/bench.py $(ARGS)
+	$(PY) bench/runfile_bench.py $(RUNFILE_ARGS)
 
 verify:
 	$(MPIEXEC) -n $(NP) $(PY) -m pnm_petsc.verify $(ARGS)

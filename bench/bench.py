@@ -63,6 +63,8 @@ def build_parser():
     a("--fill-pores", type=int, default=1024, help="fill_batch = max(1, pores // this)")
     a("--no-default-case", dest="default_case", action="store_false",
       help="skip the default case (case A, 80 x 80, fill_batch 1, to percolation)")
+    a("--no-default-reference", dest="default_reference", action="store_false",
+      help="skip the default case at one pore a step (fill_tol = 0, 1 rank)")
     a("--weak-base", type=int, default=128,
       help="weak scaling: SIDE x SIDE on 1 rank against SIDE x 2 SIDE on 2 ranks")
     a("--weak-steps", type=int, default=150, help="steps of the weak-scaling case")
@@ -109,13 +111,15 @@ def plan(args):
     largest = sizes[-1] ** 2
     cases = []
 
-    def add(kind, nx, ny, r, max_steps, extra=(), fb=None):
+    def add(kind, nx, ny, r, max_steps, extra=(), fb=None, tol="0"):
+        # fill_tol = 0 unless asked: fill_batch alone sets the step of the scaling cases.
         fb = fb or max(1, nx * ny // args.fill_pores)
         snap = max_steps // 2 if max_steps else max(1, int(0.3 * nx * ny / fb))
         cases.append(dict(
             name=f"{nx}x{ny}-np{r}" + ("" if kind == "main" else f"-{kind}"), kind=kind,
             nx=nx, ny=ny, ranks=r, fill_batch=fb, max_steps=max_steps,
-            argv=["--nx", str(nx), "--ny", str(ny), "--fill-batch", str(fb),
+            fill_tol=tol,
+            argv=["--nx", str(nx), "--ny", str(ny), "--fill-batch", str(fb), "--fill-tol", tol,
                   "--max-steps", str(max_steps), "--snap-step", str(snap), *extra]))
 
     def extras(n):
@@ -130,9 +134,12 @@ def plan(args):
                 ("--no-standalone", "--write-output", "--profile", str(prof)))
 
     if args.default_case:
-        # the headline target: case A as `make run` runs it (fill_batch 1)
+        # the headline target: case A as `make run` runs it (fill_batch 1, the
+        # default window fill_tol), and one pore a step for the record (1 rank)
         for r in ranks:
-            add("default", 80, 80, r, 0, ("--no-standalone",), fb=1)
+            add("default", 80, 80, r, 0, ("--no-standalone",), fb=1, tol="none")
+        if args.default_reference:
+            add("default-ref", 80, 80, min(ranks), 0, ("--no-standalone",), fb=1, tol="0")
     extra_sizes = {args.weak_base, args.profile_size} - set(sizes)
     for n in sorted(set(sizes) | extra_sizes):
         if n in sizes:
@@ -241,7 +248,8 @@ def main(argv=None):
           flush=True)
     for c in cases_plan:
         steps = f"cap {c['max_steps']} steps" if c["max_steps"] else "to percolation"
-        print(f"  {c['name']:<22} fill_batch {c['fill_batch']:<5} {steps}")
+        print(f"  {c['name']:<22} fill_batch {c['fill_batch']:<5} fill_tol {c['fill_tol']:<5} "
+              f"{steps}")
     if args.dry_run:
         return 0
     t0, cases = time.perf_counter(), []

@@ -45,6 +45,8 @@ def parse(argv):
     p.add_argument("--case", default=str(ROOT / "runs" / "cases" / "A.toml"),
                    help="case file (physics)")
     p.add_argument("--fill-batch", type=int, default=1, help="fill_batch of the run")
+    p.add_argument("--fill-tol", default="none",
+                   help="fill_tol of the run (none: the configuration's default, model note 11)")
     p.add_argument("--max-steps", type=int, default=0, help="step cap (0: to percolation)")
     p.add_argument("--budget-s", type=float, default=0.0,
                    help="stop stepping after this many wall seconds (0: no limit)")
@@ -171,8 +173,8 @@ def main(argv=None):
     stages = {n: PETSc.Log.Stage(n) for n in ("bench-loop", "bench-mech")}
     extra = [f"dt_max={DT_MAX_UNCAPPED:g}"] if args.fill_batch > 1 else []
     cfg = resolve(args.case, [f"Nx={args.nx}", f"Ny={args.ny}",
-                              f"fill_batch={args.fill_batch}", f"max_steps={args.max_steps}",
-                              *extra])
+                              f"fill_batch={args.fill_batch}", f"fill_tol={args.fill_tol}",
+                              f"max_steps={args.max_steps}", *extra])
     t0 = time.perf_counter()
     sim = Simulation(cfg, PETSc.COMM_WORLD)
     init_s = time.perf_counter() - t0
@@ -223,7 +225,8 @@ def main(argv=None):
     res = dict(
         nx=args.nx, ny=args.ny, n_pores=args.nx * args.ny, ranks=mpi.size,
         petsc=".".join(map(str, PETSc.Sys.getVersion())),
-        fill_batch=args.fill_batch, max_steps=args.max_steps, budget_s=args.budget_s,
+        fill_batch=args.fill_batch, fill_tol=cfg.fill_tol, max_steps=args.max_steps,
+        budget_s=args.budget_s,
         petsc_options=petsc_args, pc_type=sim.pressure.ksp.getPC().getType(),
         local_shapes=mpi.allgather([int(sim.lat.nx), int(sim.lat.ny)]),
         steps=sim.step, percolated=bool(sim.percolated), stopped_by=cap,

@@ -43,7 +43,12 @@ def event_times(stages, mpi):
         for name in EVENTS:
             info = PETSc.Log.Event(name).getPerfInfo(stage.id)
             t = mpi.allreduce(float(info["time"]), op=MPI.MAX)
-            rows[name] = {"time": t, "count": int(info["count"])}
+            # messages, their total length (bytes) and reductions: what the projection to
+            # larger machines (report.projection) is built on; rank 0's counts
+            rows[name] = {"time": t, "count": int(info["count"]),
+                          "messages": float(info.get("numMessages", 0.0)),
+                          "msg_bytes": float(info.get("messageLength", 0.0)),
+                          "reductions": float(info.get("numReductions", 0.0))}
         out[sname] = rows
     return out
 

@@ -203,25 +203,131 @@ def _profile(cases, a, out_dir):
 
 
 def _default_table(cases):
-    rows = []
+    rows, loop = [], {}
     for c in cases:
-        if c["kind"] != "default":
+        if c["kind"] not in ("default", "default-ref"):
             continue
+        tol = c.get("fill_tol", "-")
         if "error" in c:
-            rows.append([c["ranks"], f"FAILED: {c['error']}", "", "", "", ""])
+            rows.append([c["ranks"], tol, f"FAILED: {c['error']}", "", "", "", "", ""])
             continue
         sp = c["split"]
         petsc = sp["pressure KSPSolve"] + sp["mech SNESSolve"]
         stop = "percolation" if c["percolated"] else "capped"
-        rows.append([c["ranks"], f"{c['steps']} ({stop})",
+        if c["kind"] == "default" and c["percolated"]:
+            loop[c["ranks"]] = c["loop_s"]
+        rows.append([c["ranks"], tol, f"{c['steps']} ({stop})", f"{c.get('S_p', float('nan')):.5f}",
                      f"{c['loop_s']:.1f}", _ms(c["step_stats"]["median"]),
-                     f"{100 * petsc / c['loop_s']:.0f} %", f"{c['mem_mb']['loop']:.0f}"])
+                     f"{100 * petsc / c['loop_s']:.0f} %", f"{c['mem_mb']['loop']:.0f}",
+                     f"{c.get('load_before', float('nan')):.2f}"])
     if not rows:
         return []
-    head = ["ranks", "steps", "time to percolation (s)", "median ms/step",
-            "in KSPSolve+SNESSolve", "peak MB/rank"]
-    return ["## Default case (case A, 80 x 80, fill_batch 1) to percolation", "",
-            "Target: under 30 s on 2 ranks.", ""] + _table(head, rows)
+    head = ["ranks", "fill_tol", "steps", "S_p", "time to percolation (s)", "median ms/step",
+            "in KSPSolve+SNESSolve", "peak MB/rank", "load avg before"]
+    out = ["## Default case (case A, 80 x 80, `make run`) to percolation", "",
+           "Targets (issue #15 item 2): under 30 s on 2 ranks, and 2 ranks at least 1.3x "
+           "faster than 1. The `fill_tol` 0 row is one pore a step (MODEL.md section 8 "
+           "literally), for the record.", ""] + _table(head, rows)
+    if 1 in loop and 2 in loop:
+        out += [f"2 ranks against 1 (same run): {loop[1] / loop[2]:.2f}x.", ""]
+    return out
+
+
+#: Interconnect assumed for the projection (InfiniBand HDR class): point-to-point latency
+#: (s, with MPI software), bandwidth (B/s) per rank, and software cost per reduction (s).
+NET = dict(latency=2e-6, bandwidth=10e9, reduce_overhead=3e-6)
+#: Per step and rank, from ``-log_view`` of 256 x 256 case A on 2 ranks (GAMG, fill_batch 64,
+#: 6 steps, 2026-12-15): 7461 messages (both ranks: 3730 halo exchanges a rank), 1023 B
+#: mean, 794 PETSc reductions; plus the Python allreduces of pnm_petsc (cProfile of the
+#: default case: 47.5 a step). Used when a case carries no message counts.
+LOGVIEW_256 = dict(exchanges=3730.0, mean_bytes=1023.0, reductions=794.0, side=256,
+                   levels=4)
+PY_REDUCTIONS = 47.5
+#: The projected network and rank counts (issue #15 item 5).
+PROJECT_SIDE, PROJECT_RANKS = 4096, (16, 64, 256)
+
+
+def projection(cases):
+    """Time per step of ``PROJECT_SIDE``^2 on ``PROJECT_RANKS`` ranks, on paper.
+
+    Compute: the per-pore cost of a step of the largest 2-rank case (its median step over
+    its pores per rank), times the pores per rank. Communication: per step, the halo
+    exchanges of the 2-rank run, each now with 4 neighbours (a 2-D block decomposition,
+    messages in flight together: one latency plus the longest message), scaled by the
+    multigrid levels (one more per factor 4 in pores), and the reductions, each a
+    recursive-doubling allreduce (``log2 P`` latencies plus a software overhead).
+
+    Returns
+    -------
+    list of dict, or None without a 2-rank case
+    """
+    import math
+
+    two = [c for c in cases if c.get("kind") == "main" and c.get("ranks") == 2
+           and "error" not in c and c.get("step_stats")]
+    if not two:
+        return None
+    ref = max(two, key=lambda c: c["n_pores"])
+    per_pore = ref["step_stats"]["median"] / (ref["n_pores"] / 2)
+    ev = ref.get("events", {}).get("bench-loop", {})
+    ksp, snes = ev.get("KSPSolve", {}), ev.get("SNESSolve", {})
+    steps = max(ref["steps"], 1)
+    if "messages" in ksp:
+        side = ref["nx"]
+        exch = (ksp["messages"] + snes.get("messages", 0.0)) / steps
+        mean_b = (ksp["msg_bytes"] + snes.get("msg_bytes", 0.0)) / max(
+            ksp["messages"] + snes.get("messages", 0.0), 1.0)
+        reds = (ksp["reductions"] + snes.get("reductions", 0.0)) / steps
+        levels, source = max(2, round(math.log(side * side / 1e3, 4))), f"{ref['name']} events"
+    else:
+        lv = LOGVIEW_256
+        exch, mean_b, reds, side, levels = (lv["exchanges"], lv["mean_bytes"],
+                                            lv["reductions"], lv["side"], lv["levels"])
+        source = "-log_view of 256x256 on 2 ranks"
+    reds += PY_REDUCTIONS
+    N = PROJECT_SIDE**2
+    extra_levels = math.log(N / side**2, 4)
+    rows = []
+    for P in PROJECT_RANKS:
+        compute = per_pore * N / P
+        n_ex = exch * (levels + extra_levels) / levels
+        # a halo message of the finest level is a block side of doubles; the mean scales
+        # with it from the measured run (block side there: the network side)
+        msg = mean_b * (PROJECT_SIDE / math.sqrt(P)) / side
+        t_ex = n_ex * (NET["latency"] + msg / NET["bandwidth"])
+        t_red = reds * (math.log2(P) * NET["latency"] + NET["reduce_overhead"])
+        total = compute + t_ex + t_red
+        rows.append(dict(ranks=P, pores_per_rank=N // P, compute_s=compute, halo_s=t_ex,
+                         reductions_s=t_red, total_s=total, efficiency=compute / total,
+                         exchanges=n_ex, reductions=reds, msg_bytes=msg, source=source,
+                         per_pore_us=per_pore * 1e6, reference=ref["name"]))
+    return rows
+
+
+def _projection(cases):
+    rows = projection(cases)
+    if not rows:
+        return []
+    r0 = rows[0]
+    head = ["ranks", "pores/rank", "compute s/step", "halo s/step", "reductions s/step",
+            "total s/step", "compute share", "to percolation at 600 steps (min)"]
+    body = [[r["ranks"], r["pores_per_rank"], f"{r['compute_s']:.3g}", f"{r['halo_s']:.3g}",
+             f"{r['reductions_s']:.3g}", f"{r['total_s']:.3g}", f"{100 * r['efficiency']:.0f} %",
+             f"{600 * r['total_s'] / 60:.0f}"] for r in rows]
+    ranks = ", ".join(map(str, PROJECT_RANKS))
+    return [f"## Projection: {PROJECT_SIDE} x {PROJECT_SIDE} on {ranks} ranks (on paper, "
+            "issue #15 item 5)", "",
+            f"Interconnect assumed (InfiniBand HDR class): latency {NET['latency'] * 1e6:g} us "
+            f"per message, {NET['bandwidth'] / 1e9:g} GB/s per rank, allreduce = log2(P) "
+            f"latencies + {NET['reduce_overhead'] * 1e6:g} us. Compute per rank: "
+            f"{r0['per_pore_us']:.1f} us per pore per step (median step of {r0['reference']} "
+            f"over its pores per rank), times the pores per rank. Communication per step "
+            f"({r0['source']}): {r0['exchanges']:.0f} halo exchanges with 4 neighbours "
+            f"(scaled by the multigrid levels), {r0['reductions']:.0f} reductions (PETSc's "
+            f"plus {PY_REDUCTIONS:g} of pnm_petsc's own), messages of "
+            f"{r0['msg_bytes'] / 1e3:.1f} kB on average at {r0['ranks']} ranks. Steps at "
+            f"fill_batch = pores / 1024 (about 600 to percolation, as measured up to 128^2).",
+            ""] + _table(head, body)
 
 
 def markdown(info, cases, a, out_dir):
@@ -229,6 +335,7 @@ def markdown(info, cases, a, out_dir):
     lines = _header(info, cases) + _default_table(cases) + _main_table(cases, a)
     lines += _alpha(a) + _solves(cases, a)
     lines += _scaling(a) + _splits(cases, a) + _profile(cases, a, out_dir)
+    lines += _projection(cases)
     failed = [c for c in cases if "error" in c]
     if failed:
         lines += ["## Failed cases", ""] + [f"- {c['name']}: {c['error']}" for c in failed]

@@ -46,3 +46,25 @@ def comm():
     from petsc4py import PETSc
 
     return PETSc.COMM_WORLD
+
+
+def interrupt_run(args, sig, np_=2, wait_lines=2, progress=0.2):
+    """Start ``python -m pnm_petsc ARGS`` under ``mpiexec -n np_`` and send ``sig`` to
+    mpiexec once ``wait_lines`` progress lines show the run is stepping (an event, not a
+    delay); returns ``(returncode, stderr)``."""
+    env = dict(os.environ, **MPI_ENV)
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = ["mpiexec", "-n", str(np_), sys.executable, "-m", "pnm_petsc", *args,
+           "--progress", str(progress)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    seen = 0
+    for line in proc.stdout:
+        if line.strip().split(" ")[0].isdigit():
+            seen += 1
+            if seen == wait_lines:
+                break
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=120)
+    return proc.returncode, stderr
+

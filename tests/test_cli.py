@@ -43,14 +43,24 @@ def test_run_writes_the_documented_layout(tmp_path):
                             ("u", (Nx + 1, Ny + 1, 2)), ("r_x", (Nx, Ny + 1)),
                             ("open_x", (Nx, Ny + 1)), ("r_y", (Nx + 1, Ny)),
                             ("open_y", (Nx + 1, Ny))):
+            if name in ("r_x", "r_y"):
+                # float32 snapshots (the default) derive the radii from u on reading
+                assert name not in last and name in last.attrs["derived"].split()
+                continue
             assert last[name].shape == shape, name
+        from pnm_petsc.post.reader import RunFile
+
+        with RunFile(out) as run:
+            r_x = run.snapshot(-1)["r_x"]
+            assert r_x.shape == (Nx, Ny + 1)
+            assert run.snapshot(-1)["r_y"].shape == (Nx + 1, Ny)
         # Volume balance every step, and the invaded pores are the full ones.
         assert np.max(f["timeseries/volume_error"][...]) < 1e-12
         s = last["s"][...]
         assert np.array_equal(s == 1.0, np.isfinite(t_inv))
         # The coupled run moved the solid and changed radii.
         assert np.abs(last["u"][...]).max() > 0
-        assert not np.array_equal(last["r_x"][...], f["network/r0_x"][...])
+        assert not np.array_equal(r_x, f["network/r0_x"][...])
 
 
 @pytest.mark.parametrize("args, field", [

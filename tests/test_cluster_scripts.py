@@ -1,10 +1,11 @@
 """The batch scripts in ``runs/cluster/``: syntax, directives, and dry executions.
 
 A dry execution runs a script with ``bash`` in a fake environment: ``sbatch``, ``srun``,
-``qsub``, ``mpiexec`` and the Python (``PNM_PETSC_PYTHON``) are stub executables first on
-PATH that log their arguments and return a chosen status, so the resubmission logic is
-exercised without a batch system. One test lets the stub ``srun`` execute its command, so
-the command lines the script builds go through the real ``python -m pnm_petsc``.
+``scontrol``, ``qsub``, ``mpiexec`` and the Python (``PNM_PETSC_PYTHON``) are stub
+executables first on PATH that log their arguments and return a chosen status, so the
+resubmission logic is exercised without a batch system. One test lets the stub ``srun``
+execute its command, so the command lines the script builds go through the real
+``python -m pnm_petsc``. The SLURM scripts against a real SLURM: ``tests/test_slurm.py``.
 """
 
 import os
@@ -23,19 +24,20 @@ SCRIPTS = ("slurm-run.sh", "slurm-study.sh", "slurm-array.sh", "pbs-study.sh")
 
 # A stub logs "name<TAB>arg1<TAB>arg2..." to $STUB_LOG and exits with $STUB_<NAME>_STATUS.
 # Modes ($STUB_<NAME>_MODE): "exec" runs its arguments (a launcher that works);
-# "signal" waits up to 20 s: SIGUSR1 -> exit 4 (checkpointed), SIGTERM -> exit 1 (as
-# OpenMPI's mpiexec after forwarding SIGTERM), else exit 0.
+# "signal" waits up to 20 s: SIGUSR1 -> exit 4 (checkpointed), SIGTERM -> exit
+# $STUB_<NAME>_TERM_STATUS (default 1, as OpenMPI's mpiexec after forwarding SIGTERM;
+# srun returns the ranks' 4), else exit 0.
 STUB = r"""#!/bin/bash
 name=$(basename "$0")
 var=$(echo "$name" | tr '[:lower:]-' '[:upper:]_')
 { printf '%s' "$name"; printf '\t%s' "$@"; printf '\n'; } >> "$STUB_LOG"
-mode_var="STUB_${var}_MODE"; status_var="STUB_${var}_STATUS"
+mode_var="STUB_${var}_MODE"; status_var="STUB_${var}_STATUS"; term_var="STUB_${var}_TERM_STATUS"
 mode=${!mode_var:-}
 if [ "$mode" = exec ]; then
     exec "$@"
 elif [ "$mode" = signal ]; then
     trap 'echo "$name got USR1" >> "$STUB_LOG"; exit 4' USR1
-    trap 'echo "$name got TERM" >> "$STUB_LOG"; exit 1' TERM
+    trap 'echo "$name got TERM" >> "$STUB_LOG"; exit "${!term_var:-1}"' TERM
     for _ in $(seq 200); do sleep 0.1; done
     exit 0
 fi
@@ -57,7 +59,7 @@ def fake(tmp_path):
     """``run(script, *args, **env) -> (proc, calls)`` with stubs first on PATH."""
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
-    for name in ("sbatch", "srun", "qsub", "mpiexec", "python-stub"):
+    for name in ("sbatch", "srun", "scontrol", "qsub", "mpiexec", "python-stub"):
         (bin_dir / name).write_text(STUB)
         (bin_dir / name).chmod(0o755)
     log = tmp_path / "calls.log"
@@ -116,6 +118,18 @@ def test_shellcheck(name):
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
+def test_localhost_cluster_script():
+    """The one-node SLURM of ``make test-slurm``: syntax, shellcheck and its usage line."""
+    path = os.path.join(CLUSTER, "localhost", "cluster.sh")
+    assert subprocess.run(["bash", "-n", path]).returncode == 0
+    if shutil.which("shellcheck"):
+        proc = subprocess.run(["shellcheck", "-s", "bash", path], capture_output=True,
+                              text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = subprocess.run(["bash", path], capture_output=True, text=True)
+    assert proc.returncode == 1 and "usage:" in proc.stderr
+
+
 @pytest.mark.parametrize("name", SCRIPTS)
 def test_directives(name):
     text = _text(name)
@@ -123,7 +137,11 @@ def test_directives(name):
     if name.startswith("slurm"):
         assert re.search(r"^#SBATCH --signal=USR1@\d+$", text, re.M)
         assert re.search(r"^#SBATCH --time=", text, re.M)
-        assert re.search(r"^\s*srun ", text, re.M) and "sbatch " in text
+        # A checkpointed job requeues itself: it keeps every option given to sbatch.
+        assert re.search(r"^#SBATCH --requeue$", text, re.M)
+        assert re.search(r"^#SBATCH --open-mode=append$", text, re.M)
+        assert re.search(r"^\s*srun ", text, re.M)
+        assert re.search(r"^\s*scontrol requeue ", text, re.M) and "SLURM_RESTART_COUNT" in text
     else:
         assert re.search(r"^#PBS -l walltime=", text, re.M)
         assert re.search(r"^#PBS -l nodes=", text, re.M)
@@ -156,6 +174,9 @@ def test_every_setting_is_commented(name):
 
 
 # ------------------------------------------------------------------ slurm-run.sh
+REQUEUE = [["requeue", "1234"]]  # scontrol requeue of the job's own id (SLURM_JOB_ID)
+
+
 def test_slurm_run_done_no_resubmission(fake):
     proc, calls = fake("slurm-run.sh", PNM_CASE="runs/cases/B.toml", PNM_OUT="out/B.h5",
                        PNM_RUN_ARGS="--set lam=0.5 --set seed=3",
@@ -165,39 +186,70 @@ def test_slurm_run_done_no_resubmission(fake):
     assert srun == ["python-stub", "-m", "pnm_petsc", "run", "runs/cases/B.toml", "--set",
                     "lam=0.5", "--set", "seed=3", "--out", "out/B.h5", "-pressure_pc_type",
                     "gamg"]
-    assert _named(calls, "sbatch") == []
+    assert _named(calls, "scontrol") == [] and _named(calls, "sbatch") == []
 
 
 @pytest.mark.parametrize("status", [2, 3, 1])
 def test_slurm_run_failure_is_not_resubmitted(fake, status):
     proc, calls = fake("slurm-run.sh", STUB_SRUN_STATUS=status)
     assert proc.returncode == status
-    assert len(_named(calls, "srun")) == 1 and _named(calls, "sbatch") == []
+    assert len(_named(calls, "srun")) == 1 and _named(calls, "scontrol") == []
+    assert f"exit status {status}: not requeued" in proc.stderr
 
 
-def test_slurm_run_checkpointed_resubmits_with_restart(fake):
-    proc, calls = fake("slurm-run.sh", STUB_SRUN_STATUS=4, PNM_OUT="out/A.h5",
-                       PNM_JOB_SCRIPT="/jobs/slurm-run.sh")
+def test_slurm_run_checkpointed_requeues_and_restarts(fake):
+    proc, calls = fake("slurm-run.sh", STUB_SRUN_STATUS=4, PNM_OUT="out/A.h5")
     assert proc.returncode == 4
     assert "run" in _named(calls, "srun")[0]
-    assert _named(calls, "sbatch") == [["/jobs/slurm-run.sh", "1"]]
-    # the resubmitted job: --restart the run file, no configuration keys, PETSc options kept
-    proc, calls = fake("slurm-run.sh", 1, STUB_SRUN_STATUS=0, PNM_OUT="out/A.h5",
-                       PNM_RUN_ARGS="--set lam=0.5", PNM_PETSC_ARGS="-log_view")
+    assert _named(calls, "scontrol") == REQUEUE and _named(calls, "sbatch") == []
+    assert "requeueing (resubmission 1)" in proc.stdout
+    # The requeued job (SLURM_RESTART_COUNT=1): --restart the run file, no configuration
+    # keys, PETSc options kept.
+    (fake.tmp / "work" / "out").mkdir()
+    (fake.tmp / "work" / "out" / "A.h5").write_bytes(b"")
+    proc, calls = fake("slurm-run.sh", SLURM_RESTART_COUNT=1, STUB_SRUN_STATUS=0,
+                       PNM_OUT="out/A.h5", PNM_RUN_ARGS="--set lam=0.5",
+                       PNM_PETSC_ARGS="-log_view")
     assert proc.returncode == 0
     srun = _named(calls, "srun")[-1]
     assert srun == ["python-stub", "-m", "pnm_petsc", "--restart", "out/A.h5", "-log_view"]
-    assert len(_named(calls, "sbatch")) == 1  # only the first job's
-    # checkpointed again: the count goes on; at the cap it stops
-    proc, calls = fake("slurm-run.sh", 7, STUB_SRUN_STATUS=4, PNM_JOB_SCRIPT="/j.sh")
-    assert proc.returncode == 4 and _named(calls, "sbatch")[-1] == ["/j.sh", "8"]
-    n = len(_named(calls, "sbatch"))
-    proc, calls = fake("slurm-run.sh", 3, STUB_SRUN_STATUS=4, PNM_MAX_RESUBMITS=3)
-    assert proc.returncode == 4 and len(_named(calls, "sbatch")) == n
-    assert "MAX_RESUBMITS=3" in proc.stderr
-    # default script to resubmit: the running script itself ($0)
-    proc, calls = fake("slurm-run.sh", STUB_SRUN_STATUS=4)
-    assert _named(calls, "sbatch")[-1] == [_path("slurm-run.sh"), "1"]
+    assert len(_named(calls, "scontrol")) == 1  # only the first job's
+    # The count is the argument (a resume by hand) plus SLURM's restarts; at the cap, stop.
+    proc, calls = fake("slurm-run.sh", 7, SLURM_RESTART_COUNT=2, STUB_SRUN_STATUS=4)
+    assert proc.returncode == 4 and "requeueing (resubmission 10)" in proc.stdout
+    n = len(_named(calls, "scontrol"))
+    proc, calls = fake("slurm-run.sh", 1, SLURM_RESTART_COUNT=2, STUB_SRUN_STATUS=4,
+                       PNM_MAX_RESUBMITS=3)
+    assert proc.returncode == 4 and len(_named(calls, "scontrol")) == n
+    assert "MAX_RESUBMITS=3" in proc.stderr and "slurm-run.sh 4" in proc.stderr
+
+
+def test_slurm_run_restart_without_a_run_file_starts_afresh(fake):
+    """A job requeued before its first checkpoint (e.g. by SLURM after a node failure)."""
+    proc, calls = fake("slurm-run.sh", SLURM_RESTART_COUNT=1, PNM_OUT="out/none.h5")
+    assert proc.returncode == 0 and "no out/none.h5 to resume" in proc.stdout
+    assert _named(calls, "srun")[0][3] == "run"
+
+
+def test_slurm_run_sigterm_checkpoints_without_requeue(fake):
+    """A plain scancel or the wall-time kill: SIGTERM to the script and the ranks. The
+    script waits for srun (its ranks checkpoint: 4) and does not requeue."""
+    proc = fake("slurm-run.sh", background=True, STUB_SRUN_MODE="signal",
+                STUB_SRUN_TERM_STATUS=4)
+    try:
+        for _ in range(100):
+            if _named(fake.calls(), "srun"):
+                break
+            time.sleep(0.05)
+        time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert ["srun got TERM"] in fake.calls()
+    assert proc.returncode == 4, out + err
+    assert "not requeued" in err and _named(fake.calls(), "scontrol") == []
 
 
 def test_slurm_run_bad_count(fake):
@@ -216,55 +268,56 @@ def test_slurm_run_real_command_lines(fake):
                PNM_PETSC_ARGS="-pressure_ksp_type cg", OMP_NUM_THREADS=1)
     proc, calls = fake("slurm-run.sh", **env)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert out.exists() and _named(calls, "sbatch") == []
+    assert out.exists() and _named(calls, "scontrol") == []
     proc, calls = fake("slurm-run.sh", 1, **env)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "nothing to do" in proc.stdout + proc.stderr
-    assert _named(calls, "sbatch") == []
+    assert _named(calls, "scontrol") == []
 
 
 # ------------------------------------------------------------------ slurm-study.sh
 def test_slurm_study(fake):
-    env = dict(PNM_STUDY="runs/studies/q.toml", PNM_OUT="out/q", PNM_RANKS_PER_RUN=2,
-               PNM_JOB_SCRIPT="/jobs/s.sh")
+    env = dict(PNM_STUDY="runs/studies/q.toml", PNM_OUT="out/q", PNM_RANKS_PER_RUN=2)
     proc, calls = fake("slurm-study.sh", **env)
     assert proc.returncode == 0, proc.stderr
     (srun,) = _named(calls, "srun")
     assert srun == ["python-stub", "-m", "pnm_petsc", "study", "runs/studies/q.toml",
                     "--ranks-per-run", "2", "--out", "out/q"]
-    assert _named(calls, "sbatch") == []
+    assert _named(calls, "scontrol") == []
     assert _named(calls, "python-stub") == [["-m", "pnm_petsc", "aggregate", "out/q"]]
-    # checkpointed: the same command again in a new job, no aggregation yet
-    proc, calls = fake("slurm-study.sh", 2, STUB_SRUN_STATUS=4, **env)
-    assert proc.returncode == 4
-    assert _named(calls, "sbatch") == [["/jobs/s.sh", "3"]]
+    # checkpointed: the same command again in the requeued job, no aggregation yet
+    proc, calls = fake("slurm-study.sh", SLURM_RESTART_COUNT=2, STUB_SRUN_STATUS=4, **env)
+    assert proc.returncode == 4 and "resubmission 3" in proc.stdout
+    assert _named(calls, "scontrol") == REQUEUE
     assert len(_named(calls, "python-stub")) == 1
     assert _named(calls, "srun")[-1] == srun  # resuming = rerunning the same command
     # some runs failed (3): aggregate what is complete, no resubmission
     proc, calls = fake("slurm-study.sh", STUB_SRUN_STATUS=3, PNM_AGGREGATE=1, **env)
     assert proc.returncode == 3 and len(_named(calls, "python-stub")) == 2
-    assert len(_named(calls, "sbatch")) == 1
+    assert len(_named(calls, "scontrol")) == 1
     proc, calls = fake("slurm-study.sh", 20, STUB_SRUN_STATUS=4, **env)
-    assert proc.returncode == 4 and len(_named(calls, "sbatch")) == 1
+    assert proc.returncode == 4 and len(_named(calls, "scontrol")) == 1
     proc, calls = fake("slurm-study.sh", STUB_SRUN_STATUS=2, **env)
     assert proc.returncode == 2 and len(_named(calls, "python-stub")) == 2
 
 
 # ------------------------------------------------------------------ slurm-array.sh
 def test_slurm_array(fake):
-    env = dict(PNM_STUDY="s.toml", PNM_OUT="out/s", PNM_JOB_SCRIPT="/jobs/a.sh")
+    env = dict(PNM_STUDY="s.toml", PNM_OUT="out/s")
     proc, calls = fake("slurm-array.sh", SLURM_ARRAY_TASK_ID=5, **env)
     assert proc.returncode == 0, proc.stderr
     assert _named(calls, "srun") == [["python-stub", "-m", "pnm_petsc", "study", "s.toml",
                                       "--only", "5", "--ranks-per-run", "4", "--out",
                                       "out/s"]]
-    assert _named(calls, "sbatch") == []
-    proc, calls = fake("slurm-array.sh", SLURM_ARRAY_TASK_ID=7, STUB_SRUN_STATUS=4, **env)
-    assert proc.returncode == 4
-    assert _named(calls, "sbatch") == [["--array=7", "/jobs/a.sh", "1"]]
+    assert _named(calls, "scontrol") == []
+    proc, calls = fake("slurm-array.sh", SLURM_ARRAY_TASK_ID=7, SLURM_ARRAY_JOB_ID=1200,
+                       STUB_SRUN_STATUS=4, **env)
+    assert proc.returncode == 4 and "requeueing run 7 (resubmission 1)" in proc.stdout
+    assert _named(calls, "scontrol") == [["requeue", "1200_7"]]  # this task only
     assert _named(calls, "srun")[-1][_named(calls, "srun")[-1].index("--only") + 1] == "7"
     proc, calls = fake("slurm-array.sh", 20, SLURM_ARRAY_TASK_ID=7, STUB_SRUN_STATUS=4, **env)
-    assert proc.returncode == 4 and len(_named(calls, "sbatch")) == 1
+    assert proc.returncode == 4 and len(_named(calls, "scontrol")) == 1
+    assert "sbatch --array=7" in proc.stderr
     proc, calls = fake("slurm-array.sh", **env)  # not an array task
     assert proc.returncode == 2 and "sbatch --array=0-N" in proc.stderr
     assert len(_named(calls, "srun")) == 3

@@ -339,7 +339,46 @@ def test_config_module_imports_only_stdlib_and_numpy():
     for node in ast.walk(ast.parse(src)):
         if isinstance(node, ast.Import):
             roots |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            roots.add(node.module.split(".")[0])
-    assert roots <= {"__future__", "collections", "dataclasses", "difflib", "math", "numpy",
-                     "pathlib", "tomllib", "tomli"}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            roots.add(node.module.split(".")[0])  # (its own layer: tests/test_layout.py)
+    assert roots <= {"__future__", "collections", "dataclasses", "difflib", "functools", "math",
+                     "numpy", "pathlib", "tomllib", "tomli"}
+
+
+# ---------------------------------------------------------------------- contact law (#16)
+
+
+def test_contact_law_default_and_mindlin_poisson_ratio():
+    assert Config().contact == "normal" and Config().nu is None
+    c = Config(contact="mindlin")
+    assert (c.contact, c.nu, c.mu_f, c.E_star) == ("mindlin", 0.25, 0.5, 500e3)
+    # nu alone sets K_t / K_n with E_star; with E it also resolves E_star, as before
+    assert Config(contact="mindlin", nu=0.3, E_star=50e3).nu == 0.3
+    assert Config(contact="mindlin", E=1e6, nu=0.3).E_star == pytest.approx(1e6 / 1.82)
+    assert resolve(None, ["contact=mindlin", "E_star=5e4", "nu=0.1"]).nu == 0.1
+    # the derived nu is derived again, and round-trips through the run file's attributes
+    assert Config(contact="mindlin").to_dict(derived=False)["nu"] is None
+    attrs = Config(contact="mindlin").to_attrs()
+    assert attrs["contact"] == "mindlin" and attrs["nu"] == 0.25
+    assert Config.from_dict({k: None if attrs[k] == "none" else attrs[k] for k in FIELDS}) \
+        == Config(contact="mindlin")
+
+
+@pytest.mark.parametrize("bad, field, shown", [
+    ({"contact": "tangential"}, "contact", "'tangential'"),
+    ({"contact": 1}, "contact", "1"),
+    ({"contact": "mindlin", "nu": -0.2}, "nu", "-0.2"),
+    ({"contact": "mindlin", "mu_f": 0}, "mu_f", "0"),
+    ({"nu": 0.25}, "E", "0.25"),
+])
+def test_contact_law_errors_name_the_field(bad, field, shown):
+    with pytest.raises(ConfigError) as err:
+        Config.from_dict(bad)
+    assert err.value.field == field and shown in str(err.value)
+    if field == "contact":
+        assert "'normal' or 'mindlin'" in str(err.value)
+
+
+def test_contact_override_is_a_string():
+    assert parse_override("contact=mindlin") == ("contact", "mindlin")
+    assert "normal|mindlin" in describe_fields()

@@ -11,7 +11,8 @@ from pnm_petsc.solver.simulation import Simulation
 
 
 def run(**kw):
-    base = dict(Nx=16, Ny=16, lam=0.3, seed=2)
+    # One pore a step (fill_tol = 0), MODEL.md section 8 literally, unless a test asks.
+    base = dict(Nx=16, Ny=16, lam=0.3, seed=2, fill_tol=0.0)
     base.update(kw)
     sim = Simulation(Config.from_dict(base), PETSc.COMM_WORLD)
     summary = sim.run()
@@ -84,6 +85,27 @@ def test_fill_batch_and_dt_max():
     assert np.any(np.diff(serd["n_invaded"]) == 0)
     # Sub-steps follow the saturation-dependent viscosity more closely: close, not equal.
     assert sd["S_p"] == pytest.approx(s1["S_p"], rel=1e-2)
+
+
+def test_fill_tol_window_and_its_default():
+    from pnm_petsc.model.config import FILL_TOL_STABLE, ConfigError
+
+    # The window is the default where the invader is at least as viscous as the defender.
+    assert Config().fill_tol == 0.0 < FILL_TOL_STABLE  # opt-in: model note 11
+    assert Config(mu_in=1e-4).fill_tol == 0.0
+    assert Config(mu_in=1e-4, fill_tol=0.5).fill_tol == 0.5
+    with pytest.raises(ConfigError, match="fill_tol must be in"):
+        Config(fill_tol=-0.1)
+    _, s1, ser1 = run(Nx=12, Ny=12, mechanics=False)
+    _, sw, serw = run(Nx=12, Ny=12, mechanics=False, fill_tol=FILL_TOL_STABLE)
+    assert sw["steps"] < s1["steps"] / 2
+    assert np.max(serw["volume_error"]) < 1e-12
+    assert np.max(np.diff(serw["n_invaded"])) > 1
+    # With fill_batch as well, a step completes at least fill_batch pores, and the window.
+    _, sb, serb = run(Nx=12, Ny=12, mechanics=False, fill_batch=4, fill_tol=FILL_TOL_STABLE,
+                      dt_max=1e6)
+    assert np.min(np.diff(serb["n_invaded"])[:-1]) >= 4
+    assert sb["steps"] <= sw["steps"]
 
 
 def test_haines_jumps_at_low_rate():
@@ -181,12 +203,18 @@ def test_anderson_needs_fewer_coupling_iterations(soft_plain_and_anderson):
 
 def test_anderson_falls_back_to_the_last_equilibrium():
     # E* = 15 kPa: one mixed iterate gives pressures the solid cannot balance (Newton
-    # stalls); the loop restores the last equilibrium and goes on.
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sim, summary, _ = run(E_star=15e3, seed=3, couple_anderson=10)
+    # stalls); the loop restores the last equilibrium and goes on. Later a particle between
+    # two open contacts makes the loop cycle, which stops the run (README model note 12).
+    from pnm_petsc.model.errors import PhysicsError
+
+    cfg = Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=3, fill_tol=0.0, E_star=15e3,
+                                couple_anderson=10))
+    sim = Simulation(cfg, PETSc.COMM_WORLD)
+    with pytest.raises(PhysicsError, match="coupling loop cannot converge: .* node "
+                                           r"\(11, 8\).* open gap"):
+        sim.run()
     assert sim.record.couple_unmixed >= 1
-    assert summary["percolated"] and summary["volume_error_max"] < 1e-12
+    assert sim.step > 50 and max(sim.record.series["volume_error"]) < 1e-12
 
 
 def test_trial_radii_reject_unphysical_displacements(soft_plain_and_anderson):

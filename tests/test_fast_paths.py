@@ -117,3 +117,59 @@ def test_unresolvable_rate_raises_instead_of_stalling():
     sim = Simulation(cfg, PETSc.COMM_WORLD)
     with pytest.raises(PhysicsError, match="below what the pressure solve resolves"):
         sim.run()
+
+
+@pytest.fixture(scope="module")
+def one_pore_and_window():
+    return _run(fill_tol=0.0), _run(fill_tol=1.0)
+
+
+def test_fill_tol_window_against_one_pore_a_step(one_pore_and_window):
+    # Model note 11: the window lets the pores of a compact front that fill at about the
+    # same pace complete together; the run stays close to one pore a step.
+    (s1, sum1, one), (sw, sumw, win) = one_pore_and_window
+    assert sum1["steps"] == np.count_nonzero(np.isfinite(s1.t_invaded)) - 4  # one a step
+    assert sumw["steps"] < 0.8 * sum1["steps"]
+    assert np.max(np.diff(win["n_invaded"])) > 1
+    assert np.max(win["volume_error"]) < 1e-12
+    a, b = np.isfinite(s1.t_invaded), np.isfinite(sw.t_invaded)
+    assert np.count_nonzero(a & b) / np.count_nonzero(a | b) >= 0.9
+    assert sumw["S_p"] == pytest.approx(sum1["S_p"], abs=0.03)
+    assert sumw["P_avg"] == pytest.approx(sum1["P_avg"], rel=0.03)
+
+
+def test_fill_tol_window_closes_to_one_pore_a_step(one_pore_and_window):
+    # A window below the tie tolerance (FILL_TIE = 1e-9) is one pore a step again: the same
+    # pores in the same steps, times equal to that window.
+    (s1, sum1, one), _ = one_pore_and_window
+    s0, sum0, tiny = _run(fill_tol=1e-12)
+    assert sum0["steps"] == sum1["steps"]
+    np.testing.assert_array_equal(tiny["n_invaded"], one["n_invaded"])
+    np.testing.assert_allclose(tiny["t"], one["t"], rtol=1e-9)
+    np.testing.assert_allclose(tiny["P_inj"], one["P_inj"], rtol=1e-8)
+
+
+def _flow_everywhere(pr):
+    """The injected flow summed over every throat of the rank (what _flow restricts)."""
+    from pnm_petsc.solver.pressure import HELD_INJ
+
+    cond = pr.plain | pr.outlet | (pr.meniscus & pr.active)
+    m = cond & (pr.kc == HELD_INJ) & (pr.kn != HELD_INJ)
+    g = np.where(m, pr.g, 0.0)
+    phi_n = np.where(pr.lat.has_nb, Lattice.neighbours(pr.phi_f), 0.0)
+    psi_n = np.where(pr.lat.has_nb, Lattice.neighbours(pr.psi_f), 0.0)
+    q1 = np.sum(g * (1.0 - phi_n))
+    qpsi = np.sum(g * (-psi_n)) - np.sum(np.where(m & pr.meniscus, pr.g * pr.Pc, 0.0))
+    return pr.lat.mpi.allreduce(np.array([q1, qpsi]))
+
+
+@pytest.mark.parametrize("mu_in", [28e-3, 0.0])
+def test_injected_flow_on_the_held_pores_only(mu_in):
+    # With mu_in = 0 every invaded pore is held at P_inj, not only the inlet.
+    sim = Simulation(Config(Nx=14, Ny=14, mu_in=mu_in, snapshot_pv=0.0, max_steps=25),
+                     PETSc.COMM_WORLD)
+    for _ in range(25):
+        sim.advance()
+        np.testing.assert_allclose(sim.pressure._flow(), _flow_everywhere(sim.pressure),
+                                   rtol=1e-13)
+    sim.destroy()

@@ -131,9 +131,11 @@ def test_snapshots_in_time_order_with_attributes_and_fields(run1):
             assert (s.t, s.PV, s.step, s.label) == tuple(
                 _plain(g.attrs)[k] for k in ("t", "PV", "step", "label"))
             assert type(s.step) is int and type(s.t) is float and type(s.label) is str
-            assert sorted(s.keys()) == sorted(g)
+            stored_and_derived = sorted([*g, *(k for k in s.derived if k not in g)])
+            assert sorted(s.keys()) == stored_and_derived
+            assert s.derived == ("r_x", "r_y") and "r_x" not in g  # float32 default
             fields = s.fields()
-            assert sorted(fields) == sorted(g)
+            assert sorted(fields) == stored_and_derived
             for k in g:
                 np.testing.assert_array_equal(s[k], g[k][()], err_msg=f"{n}/{k}")
                 np.testing.assert_array_equal(fields[k], g[k][()])
@@ -285,15 +287,20 @@ def test_io_and_info_import_neither_petsc_nor_mpi(run1):
 
 
 # ---------------------------------------------------------------------------- ranks
-def _close(a, b, name):
+def _close(a, b, name, rtol=1e-8):
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     assert a.shape == b.shape, name
     finite = np.isfinite(a)
     assert np.array_equal(finite, np.isfinite(b)) and np.array_equal(a[~finite], b[~finite]), \
         name
     scale = np.max(np.abs(a[finite]), initial=0.0)
-    np.testing.assert_allclose(b[finite], a[finite], rtol=1e-8, atol=1e-8 * scale,
+    np.testing.assert_allclose(b[finite], a[finite], rtol=rtol, atol=rtol * scale,
                                err_msg=name)
+
+
+def _rtol(snap, name):
+    """Values that agree to 1e-8 may round to neighbouring float32s: allow one ulp."""
+    return 1e-8 if snap.dtype(name).itemsize == 8 else 1e-8 + 2.0 ** -23
 
 
 def test_one_and_two_ranks_read_the_same(run1, run2):
@@ -324,8 +331,8 @@ def test_one_and_two_ranks_read_the_same(run1, run2):
             f1, f2 = s1.fields(), s2.fields()
             assert sorted(f1) == sorted(f2)
             for k in f1:
-                _close(f1[k], f2[k], f"{s1.name}/{k}")
-            _close(s1.node_xy(), s2.node_xy(), f"{s1.name} node_xy")
+                _close(f1[k], f2[k], f"{s1.name}/{k}", _rtol(s1, k))
+            _close(s1.node_xy(), s2.node_xy(), f"{s1.name} node_xy", _rtol(s1, "u"))
 
 
 # ---------------------------------------------------------------------------- errors

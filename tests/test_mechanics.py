@@ -18,7 +18,7 @@ from scipy.optimize import brentq, fsolve
 petsc4py.init(sys.argv[:1])  # harmless if already initialised
 from petsc4py import PETSc  # noqa: E402
 
-from pnm_petsc.model.errors import ConvergenceError, PhysicsError  # noqa: E402
+from pnm_petsc.model.errors import PhysicsError  # noqa: E402
 from pnm_petsc.solver.lattice import Lattice, grid_view  # noqa: E402
 from pnm_petsc.solver.mechanics import MechanicsProblem  # noqa: E402
 
@@ -364,13 +364,13 @@ def test_contraction_beyond_2a_raises_physics_error(problem):
     # F(2a) = F0 * 20^1.5 ~ 89 F0; 200 F0 drives the east spring of node (1, 1) to 3.4 a.
     mech.force[0, 1, 1] = 200.0 * F0
     r0 = np.full((2, lat.nnx, lat.nny), 0.5 * A)
-    try:
-        mech.solve()
-    except ConvergenceError:
-        # acceptable alternative: SNES gives up before the state is reached
-        # (does not happen with PETSc 3.18: Newton converges and radii() raises below)
-        return
-    with pytest.raises(PhysicsError, match="beyond 2a"):
+    mech.solve()  # Newton reaches the (unphysical) equilibrium: no ConvergenceError
+    # The west spring opens, so the east one carries the load alone: F(h) = 200 F0.
+    h = mech.springs()[0]
+    assert h[0, 1] < 0.0
+    assert h[1, 1] == pytest.approx(h_of_force(200.0 * F0), rel=1e-9)
+    assert h[1, 1] > 2.0 * A
+    with pytest.raises(PhysicsError, match=r"beyond 2a .* 1 spring\(s\), first: x-spring \(1, 1\)"):
         mech.radii(r0)
 
 

@@ -8,7 +8,8 @@ from conftest import run_cli
 # Soft and slow enough that contacts open and defending fluid gets trapped on the way.
 ARGS = ["run", "runs/cases/small.toml", "--set", "Nx=16", "--set", "Ny=14", "--set", "lam=0.4",
         "--set", "seed=5", "--set", "q=1e-8", "--set", "E_star=20e3", "--set", "snapshot_pv=0",
-        "--progress", "0"]
+        # float64 snapshots: 1e-8 is below float32's rounding, and they store r_x r_y
+        "--set", "snapshot_precision=float64", "--progress", "0"]
 COMPARED = ("t", "PV", "P_inj", "S", "n_invaded", "n_trapped", "n_open", "u_max", "u_mean", "V",
             "coupling_its")
 

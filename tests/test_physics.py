@@ -11,10 +11,17 @@ from pnm_petsc.model.physics import (
     e_star_from,
     effective_viscosity,
     entry_pressure,
-    hertz_force,
-    hertz_stiffness,
+    hertz_force_stiffness,
+    meniscus_drive,
+    meniscus_flux,
+    mindlin_force,
+    mindlin_ratio,
+    mindlin_stiffness,
+    plain_flux,
     pore_volume,
     radius_from_contraction,
+    shear_modulus_star,
+    skeletal_force,
     uniform_from_index,
 )
 
@@ -70,7 +77,35 @@ def test_entry_pressure_hand_values():
     np.testing.assert_allclose(pc, [1440.0, 720.0, 288.0], rtol=1e-14)
 
 
+def test_meniscus_flux_holds_below_entry_pressure_and_is_linear_past_it():
+    g, pc = 2e-9, 600.0
+    dp = np.array([-1e3, 0.0, 599.0, 600.0, 601.0, 1600.0])
+    # q = g max(0, dp - Pc): nothing up to Pc, then g (dp - Pc)
+    np.testing.assert_array_equal(meniscus_flux(g, dp, pc),
+                                  [0.0, 0.0, 0.0, 0.0, g * 1.0, g * 1000.0])
+    np.testing.assert_array_equal(meniscus_drive(dp, pc), dp - pc)
+    # elementwise in g and Pc too; sigma = 0 (Pc = 0) conducts whenever dp > 0
+    got = meniscus_flux(np.array([1.0, 2.0, 3.0]), np.array([5.0, 5.0, -5.0]),
+                        np.array([0.0, 4.0, 0.0]))
+    np.testing.assert_array_equal(got, [5.0, 2.0, 0.0])
+
+
+def test_plain_flux_is_ohmic_both_ways():
+    g = np.array([0.5, 2.0])
+    np.testing.assert_array_equal(plain_flux(g, np.array([100.0, -100.0])), [50.0, -200.0])
+    # the meniscus law with Pc = 0 agrees with it in the flowing direction
+    assert meniscus_flux(1e-9, 100.0, 0.0) == plain_flux(1e-9, 100.0)
+
+
 # ---------------------------------------------------------------------- Hertz contact
+
+
+def hertz_force(h, E_star, a):
+    return hertz_force_stiffness(h, E_star, a)[0]
+
+
+def hertz_stiffness(h, E_star, a):
+    return hertz_force_stiffness(h, E_star, a)[1]
 
 
 def test_hertz_force_and_stiffness_hand_values_at_h0():
@@ -98,6 +133,112 @@ def test_hertz_stiffness_is_derivative_of_force(h):
     dh = 1e-4 * h
     fd = (hertz_force(h + dh, E_STAR, A) - hertz_force(h - dh, E_STAR, A)) / (2.0 * dh)
     assert hertz_stiffness(h, E_STAR, A) == pytest.approx(fd, rel=1e-7)
+
+
+def test_skeletal_force_is_the_hertz_force_at_h0():
+    # Fsk = (4/3) E* (a/2)^(1/2) h0^(3/2): 0.0149 N for case A (MODEL.md section 9)
+    assert skeletal_force(E_STAR, A, H0) == pytest.approx(0.01490711985, rel=1e-9)
+    for e_star, a, h0 in ((E_STAR, A, H0), (5e7, 2e-3, 1e-4), (2e9 / 1.82, 1.5e-4, 3e-5)):
+        assert skeletal_force(e_star, a, h0) == pytest.approx(hertz_force(h0, e_star, a),
+                                                              rel=1e-15)
+
+
+# ---------------------------------------------------------------------- Mindlin contact
+
+
+def test_mindlin_ratio_hand_values():
+    # 2 (1 - nu) / (2 - nu): nu = 0 -> 1, 0.25 -> 1.5 / 1.75 = 6/7, 0.5 -> 1 / 1.5 = 2/3
+    np.testing.assert_allclose(mindlin_ratio(np.array([0.0, 0.25, 0.5])),
+                               [1.0, 6.0 / 7.0, 2.0 / 3.0], rtol=1e-15)
+
+
+@pytest.mark.parametrize("nu", [0.0, 0.25, 0.3, 0.45])
+def test_shear_modulus_star_from_the_grains_moduli(nu):
+    # Identical grains: E* = E / (2 (1 - nu^2)), G = E / (2 (1 + nu)), G* = G / (2 (2 - nu))
+    E = 1.7e6
+    G = E / (2.0 * (1.0 + nu))
+    assert shear_modulus_star(e_star_from(E, nu), nu) == pytest.approx(
+        G / (2.0 * (2.0 - nu)), rel=1e-14)
+
+
+def test_mindlin_stiffness_hand_value_and_ratio_to_hertz():
+    # h0 = 1e-4, a = 1e-3: a_c = sqrt(5e-8) = 2.2360680e-4 m; nu = 0.25:
+    # G* = 5e5 * 0.75 / 3.5 = 107142.857 Pa; K_t = 8 G* a_c = 191.6630 N/m
+    Kt, dKt = mindlin_stiffness(H0, E_STAR, A, 0.25)
+    assert Kt == pytest.approx(8.0 * 5e5 * 0.75 / 3.5 * math.sqrt(5e-8), rel=1e-14)
+    assert Kt == pytest.approx(191.66297, rel=1e-7)
+    assert dKt == pytest.approx(Kt / (2.0 * H0), rel=1e-14)
+    h = np.array([1e-6, 3e-5, 1e-4, 5e-4])
+    for nu in (0.0, 0.25, 0.4):
+        Kt = mindlin_stiffness(h, E_STAR, A, nu)[0]
+        Kn = hertz_force_stiffness(h, E_STAR, A)[1]
+        np.testing.assert_allclose(Kt / Kn, mindlin_ratio(nu), rtol=1e-14)
+
+
+@pytest.mark.parametrize("h", [2e-6, 5e-5, 1e-4, 3e-4])
+def test_mindlin_stiffness_derivative_is_the_derivative(h):
+    step = 1e-6 * h
+    fd = (mindlin_stiffness(h + step, E_STAR, A, 0.25)[0]
+          - mindlin_stiffness(h - step, E_STAR, A, 0.25)[0]) / (2 * step)
+    assert mindlin_stiffness(h, E_STAR, A, 0.25)[1] == pytest.approx(fd, rel=1e-8)
+
+
+def test_mindlin_force_small_displacement_is_the_no_slip_spring():
+    Kt0 = mindlin_stiffness(H0, E_STAR, A, 0.25)[0]
+    T, k_t, c = mindlin_force(H0, np.array([1e-12, -1e-12]), E_STAR, A, 0.25, 0.5)
+    # partial slip softens by x / 4, x = delta / delta_s = 1.7e-8 here
+    np.testing.assert_allclose(T, [Kt0 * 1e-12, -Kt0 * 1e-12], rtol=1e-8)
+    np.testing.assert_allclose(k_t, Kt0, rtol=1e-8)
+    # dT/dh -> dK_t0/dh delta = K_t0 delta / (2 h) at small delta
+    np.testing.assert_allclose(c, [Kt0 * 1e-12 / (2 * H0), -Kt0 * 1e-12 / (2 * H0)],
+                               rtol=1e-6)
+
+
+def test_mindlin_force_hand_values_and_full_slip():
+    # delta_s = mu_f h / (K_t0 / K_n) = 0.5 * 1e-4 * 7/6 = 5.8333e-5 m; at delta = delta_s / 2:
+    # T = mu_f F_n (1 - 0.5^1.5) = 0.5 * 0.0149071 * 0.6464466 = 4.81832e-3 N
+    F_n, K_n = hertz_force_stiffness(H0, E_STAR, A)
+    ds = 0.5 * H0 * 7.0 / 6.0
+    T, k_t, c = mindlin_force(H0, np.array([0.5 * ds, 2.0 * ds, -5.0 * ds]), E_STAR, A,
+                              0.25, 0.5)
+    assert T[0] == pytest.approx(0.5 * F_n * (1.0 - 0.5**1.5), rel=1e-13)
+    assert T[0] == pytest.approx(4.81832e-3, rel=1e-5)
+    assert k_t[0] == pytest.approx(6.0 / 7.0 * K_n * math.sqrt(0.5), rel=1e-13)
+    assert c[0] == pytest.approx(0.5 * K_n * (1.0 - math.sqrt(0.5)), rel=1e-13)
+    # full slip: |T| = mu_f F_n, no tangential stiffness, dT/dh = mu_f K_n
+    np.testing.assert_allclose(T[1:], [0.5 * F_n, -0.5 * F_n], rtol=1e-14)
+    np.testing.assert_array_equal(k_t[1:], [0.0, 0.0])
+    np.testing.assert_allclose(c[1:], [0.5 * K_n, -0.5 * K_n], rtol=1e-14)
+
+
+@pytest.mark.parametrize("h, delta", [(1e-4, 2e-5), (1e-4, -4e-5), (2e-6, 1e-7),
+                                      (3e-5, 1e-9), (2e-6, 3e-6)])
+def test_mindlin_force_derivatives_are_the_derivatives(h, delta):
+    args = (E_STAR, A, 0.25, 0.5)
+    _, k_t, c = mindlin_force(h, delta, *args)
+    sd, sh = 1e-6 * abs(delta), 1e-7 * h
+    fd_d = (mindlin_force(h, delta + sd, *args)[0] - mindlin_force(h, delta - sd, *args)[0])
+    fd_h = (mindlin_force(h + sh, delta, *args)[0] - mindlin_force(h - sh, delta, *args)[0])
+    assert k_t == pytest.approx(fd_d / (2 * sd), rel=1e-6, abs=1e-12)
+    assert c == pytest.approx(fd_h / (2 * sh), rel=1e-6)
+
+
+def test_mindlin_force_is_bounded_as_a_contact_opens():
+    # T, dT/d delta and dT/dh all vanish with h: no h^(-1/2) as in K_t0(h) delta
+    h = np.array([1e-6, 1e-8, 1e-10, 1e-12, 0.0, -1e-6])
+    T, k_t, c = mindlin_force(h, 1e-5, E_STAR, A, 0.25, 0.5)
+    F_n, K_n = hertz_force_stiffness(h, E_STAR, A)
+    assert np.all(np.abs(T) <= 0.5 * F_n * (1 + 1e-14))
+    assert np.all(np.abs(c) <= 0.5 * K_n * (1 + 1e-14))
+    assert np.all(np.diff(np.abs(c)) <= 0) and c[-1] == 0.0 and T[-1] == 0.0
+    assert np.all(k_t <= 6.0 / 7.0 * K_n)
+
+
+def test_mindlin_stiffness_open_contact_and_missing_spring():
+    Kt, dKt = mindlin_stiffness(np.array([0.0, -1e-5, np.nan]), E_STAR, A, 0.25)
+    np.testing.assert_array_equal(Kt[:2], [0.0, 0.0])
+    np.testing.assert_array_equal(dKt[:2], [0.0, 0.0])
+    assert np.isnan(Kt[2]) and np.isnan(dKt[2])
 
 
 # ---------------------------------------------------------------------- throat radius

@@ -13,7 +13,8 @@ pytest.importorskip("matplotlib")
 from PIL import Image  # noqa: E402 - after the skips (Pillow comes with matplotlib)
 
 from pnm_petsc.post import plotting  # noqa: E402
-from pnm_petsc.post.plotting_io import classify_pattern, select_snapshot, spacing  # noqa: E402
+from pnm_petsc.post.patterns import classify_pattern  # noqa: E402
+from pnm_petsc.post.plotting_io import select_snapshot, spacing  # noqa: E402
 from pnm_petsc.post.reader import RunFile  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

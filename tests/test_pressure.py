@@ -2,11 +2,16 @@
 
 import numpy as np
 import pytest
-from helpers import net_fluxes, throat_radius
+from helpers import DIRS, net_fluxes, throat_radius
 from petsc4py import PETSc
 
 from pnm_petsc.model.config import Config
-from pnm_petsc.model.physics import conductance, entry_pressure
+from pnm_petsc.model.physics import (
+    conductance,
+    effective_viscosity,
+    entry_pressure,
+    meniscus_flux,
+)
 from pnm_petsc.solver.pressure import FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED
 from pnm_petsc.solver.simulation import Simulation
 
@@ -21,6 +26,41 @@ def solve(sim, P_guess=0.0):
     sim.pressure.set_state(sim.kind, sim.s, sim.p_trapped)
     sim.pressure.set_radii(sim.r_vec)
     return sim.pressure.solve(P_guess, sim.percolated)
+
+
+def fill_fluxes(cfg, p, s, invaded, trapped, r_nodes):
+    """Invading-fluid flux into every pore, pore by pore, from the solved pressures.
+
+    The flux law of MODEL.md section 3 on each meniscus from an invaded neighbour, with the
+    throats and their conductances found here (not the solver's arrays).
+    """
+    Nx, Ny = cfg.Nx, cfg.Ny
+    fill = np.zeros((Nx, Ny))
+    for i in range(Nx):
+        for j in range(Ny):
+            if invaded[i, j] or trapped[i, j]:
+                continue
+            for d, (di, dj) in enumerate(DIRS):
+                ni, nj = i + di, j + dj
+                if not (0 <= ni < Nx and 0 <= nj < Ny) or not invaded[ni, nj]:
+                    continue
+                r = throat_radius(r_nodes, i, j, d)
+                g = conductance(r, effective_viscosity(s[i, j], s[ni, nj], cfg.mu_in,
+                                                       cfg.mu_def), 2 * cfg.a)
+                fill[i, j] += meniscus_flux(g, p[ni, nj] - p[i, j],
+                                            entry_pressure(r, cfg.sigma, cfg.theta))
+    return fill
+
+
+def assert_fill_fluxes(sim, res):
+    """The solver's fill fluxes are the flux law's, and with the outflow they carry q."""
+    cfg = sim.cfg
+    want = fill_fluxes(cfg, res.p, sim.s, sim.invaded, sim.kind == TRAPPED, sim.r)
+    # Menisci inside the activity band (|drive| < 1e-9 Pc) count as stuck in the solver.
+    np.testing.assert_allclose(res.fill_flux, want, rtol=0, atol=1e-8 * cfg.q)
+    assert np.all(res.fill_flux >= 0.0)
+    # Invaded pores hold no more fluid: what enters them leaves through menisci or the outlet.
+    assert res.fill_flux.sum() + res.outflow == pytest.approx(cfg.q, rel=1e-8)
 
 
 @pytest.mark.parametrize("kw", [
@@ -43,6 +83,7 @@ def test_mass_conservation_and_rate(kw):
     if cfg.mu_in > 0:
         # Flow out of the inlet equals the injection rate.
         assert abs(net[held].sum() - cfg.q) <= 1e-8 * cfg.q
+    assert_fill_fluxes(sim, res)
     # Every step so far kept the volume balance to round-off.
     assert max(sim.record.series["volume_error"]) < 1e-12
 
@@ -111,6 +152,7 @@ def test_enclosed_region_is_trapped_and_solve_stays_nonsingular():
     assert np.all(res.p[inside] == 123.0)
     assert np.all(np.isfinite(res.p))
     assert np.all(res.fill_flux[inside] == 0.0)
+    assert_fill_fluxes(sim, res)
     net = net_fluxes(sim.cfg, res.p, sim.s, sim.invaded, sim.kind == TRAPPED, sim.r)
     free = (sim.kind == 0) | (sim.kind == FREE_INVADED)
     assert np.max(np.abs(net[free])) <= 1e-8 * sim.cfg.q
@@ -122,8 +164,9 @@ def test_trapping_off_holds_enclosed_region_at_zero():
     np.testing.assert_array_equal(sim.kind == HELD_ZERO, inside)
     res = solve(sim)
     assert np.all(res.p[inside] == 0.0)
-    # The enclosed pores still take invading fluid through their menisci.
-    assert res.fill_flux[inside].sum() >= 0.0
+    assert_fill_fluxes(sim, res)
+    # The enclosed pores, held at 0 with menisci on the ring, draw invading fluid.
+    assert res.fill_flux[inside].sum() > 1e-3 * sim.cfg.q
 
 
 def test_throat_radii_used_by_the_solver_are_the_network_radii():

@@ -9,7 +9,7 @@ import time
 import h5py
 import numpy as np
 import pytest
-from conftest import MPI_ENV, ROOT, run_cli
+from conftest import MPI_ENV, ROOT, interrupt_run, run_cli
 
 CASE = ["run", "runs/cases/small.toml", "--set", "Nx=24", "--set", "Ny=24", "--set", "lam=0.4",
         "--set", "seed=9", "--set", "snapshot_pv=0.1", "--set", "checkpoint_every_s=0"]
@@ -57,21 +57,7 @@ def reference(tmp_path_factory):
 
 def _interrupt(out, sig, np_=2, wait_lines=2):
     """Start the case under mpiexec, send ``sig`` to mpiexec once it is running."""
-    env = dict(os.environ, **MPI_ENV)
-    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
-    cmd = ["mpiexec", "-n", str(np_), sys.executable, "-m", "pnm_petsc", *CASE,
-           "--progress", "0.2", "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    seen = 0
-    for line in proc.stdout:
-        if line.strip().split(" ")[0].isdigit():
-            seen += 1
-            if seen == wait_lines:
-                break
-    proc.send_signal(sig)
-    stdout, stderr = proc.communicate(timeout=120)
-    return proc.returncode, stderr
+    return interrupt_run([*CASE, "--out", str(out)], sig, np_, wait_lines)
 
 
 @pytest.mark.mpi
@@ -126,29 +112,73 @@ def test_sigterm_to_mpiexec_leaves_a_checkpoint(reference, tmp_path):
     _compare(out, reference, rtol=1e-10, skip=SKIP_SERIES)
 
 
-def test_kill_9_during_output_keeps_the_last_checkpoint(tmp_path):
+def _wait_until(condition, deadline, what):
+    """Poll ``condition()`` until it gives something true; fail once ``deadline`` passes.
+
+    Only how soon the event comes depends on the machine's speed, never the verdict.
+    """
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.002)
+
+
+def _published_checkpoint_step(out):
+    """Step of the checkpoint published as ``out`` (None while there is none)."""
+    try:
+        with h5py.File(out, "r") as f:
+            if f["summary"].attrs["status"] != "checkpoint":
+                return None
+            return int(f["checkpoint"].attrs["step"])
+    except (OSError, KeyError):
+        return None
+
+
+def _kill_9_while_checkpointing(out, n_published, log):
+    """Run the case, kill -9 it while it writes the checkpoint after the n-th published one.
+
+    Returns the step of the last checkpoint seen published before the kill.
+    """
     env = dict(os.environ, **MPI_ENV, PYTHONPATH=ROOT)
-    survived = 0
-    for delay in (1.0, 1.6, 2.2):
-        out = tmp_path / f"k{delay}.h5"
-        # Checkpoints as often as they can be, snapshots every 0.02 PV: mostly writing.
+    ckpt_tmp = str(out) + ".ckpt"  # the next checkpoint while it is written
+    with open(log, "w") as err:
+        # Checkpoints as often as they can be (every 10 steps), snapshots every 0.02 PV:
+        # mostly writing.
         proc = subprocess.Popen(
             [sys.executable, "-m", "pnm_petsc", *CASE, "--set", "checkpoint_every_s=1e-6",
              "--set", "snapshot_pv=0.02", "--progress", "0", "--out", str(out)], cwd=ROOT,
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(delay)
+            env=env, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        deadline = time.monotonic() + 300
+        running = lambda: proc.poll() is None  # noqa: E731
+        _wait_until(lambda: not running() or
+                    (_published_checkpoint_step(out) or 0) >= 10 * n_published,
+                    deadline, f"checkpoint {n_published} of {out}")
+        step = _published_checkpoint_step(out)
+        _wait_until(lambda: not running() or os.path.exists(ckpt_tmp), deadline,
+                    f"the checkpoint after step {step} of {out}")
+        assert running(), f"the run ended before the kill:\n{open(log).read()}"
         proc.kill()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
         proc.wait()
-        if not out.exists():
-            continue
+    return step
+
+
+def test_kill_9_during_output_keeps_the_last_checkpoint(tmp_path):
+    for n_published in (1, 3, 5):
+        out = tmp_path / f"k{n_published}.h5"
+        step = _kill_9_while_checkpointing(out, n_published, tmp_path / f"k{n_published}.log")
         with h5py.File(out, "r") as f:  # opens: the published file is never half-written
-            assert f["summary"].attrs["status"] in ("checkpoint", "complete")
-            assert "checkpoint" in f
-        survived += 1
+            assert f["summary"].attrs["status"] == "checkpoint"
+            assert int(f["checkpoint"].attrs["step"]) >= step >= 10 * n_published
         run_cli(["--restart", str(out), "--progress", "0"])
         with h5py.File(out, "r") as f:
             assert f["summary"].attrs["status"] == "complete"
-    assert survived >= 2
 
 
 def test_restart_refuses_physics_changes_and_files_without_checkpoint(reference, tmp_path):
@@ -207,10 +237,10 @@ def test_a_full_disk_mid_run_fails_cleanly_with_the_last_checkpoint_intact(tmp_p
              "--set", "snapshot_pv=0", "--set", "stop=pv:3", "--progress", "0",
              "--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE, text=True)
-        deadline = time.time() + 60
-        while not out.exists() and time.time() < deadline:
-            time.sleep(0.05)
-        assert out.exists(), "no checkpoint was published"
+        _wait_until(lambda: proc.poll() is not None
+                    or _published_checkpoint_step(out) is not None,
+                    time.monotonic() + 300, "the first published checkpoint")
+        assert proc.poll() is None, f"the run ended first: {proc.stderr.read()}"
         # Now the disk fills up (another job, say).
         filler = mnt / "filler"
         with open(filler, "wb") as fh:
@@ -219,7 +249,7 @@ def test_a_full_disk_mid_run_fails_cleanly_with_the_last_checkpoint_intact(tmp_p
                     fh.write(b"\0" * 65536)
             except OSError:
                 pass
-        _, stderr = proc.communicate(timeout=120)
+        _, stderr = proc.communicate(timeout=300)
         assert proc.returncode != 0
         assert "No space left on device" in stderr
         with h5py.File(out, "r") as f:  # the last checkpoint is intact
@@ -234,3 +264,12 @@ def test_a_full_disk_mid_run_fails_cleanly_with_the_last_checkpoint_intact(tmp_p
             assert f["summary"].attrs["status"] == "complete"
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_the_resume_line_names_the_launcher_the_run_ran_under():
+    from pnm_petsc.running.runner import resume_command
+
+    assert resume_command("A.h5", 2, {}) == "mpiexec -n 2 python -m pnm_petsc --restart A.h5"
+    slurm = resume_command("A.h5", 4, {"SLURM_JOB_ID": "17"})
+    assert slurm.startswith("srun -n 4 python -m pnm_petsc --restart A.h5")
+    assert "slurm-run.sh" in slurm and "mpiexec" not in slurm

@@ -1,7 +1,9 @@
 """Studies: grid expansion, the task farm on 1- and 2-rank groups, resume, failures."""
 
 import csv
+import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -143,3 +145,61 @@ def test_a_crash_in_a_one_rank_group_is_recorded_and_the_others_go_on(tmp_path):
     assert status["p001_r00"][0] == "failed"
     assert "injected fault" in status["p001_r00"][1]
     assert [s for k, (s, _) in status.items() if k != "p001_r00"] == ["complete"] * 3
+
+
+FARM_SCRIPT = """
+import json, sys
+from types import SimpleNamespace
+from mpi4py import MPI
+from pnm_petsc.running.farm import TaskFarm
+
+world, R = MPI.COMM_WORLD, int(sys.argv[1])
+tasks = [SimpleNamespace(name=f"t{i}", cost=c) for i, c in enumerate([3, 9, 1, 9, 5, 2, 7])]
+with TaskFarm(world, tasks, ranks_per_group=R, slots=2) as farm:
+    mine = []
+    for k, task in farm:
+        mine.append([k, task.name])
+        if farm.leader:
+            farm.counter.add(1, 10)
+    world.Barrier()
+    total = farm.counter.add(1, 0)
+    seen = farm.group.allgather(mine)
+    me = dict(group=farm.index, leader=farm.leader, total=total, mine=mine,
+              same_in_group=all(x == mine for x in seen), order=[t.name for t in farm.order])
+everyone = world.gather(me, root=0)
+if world.rank == 0:
+    print(json.dumps(everyone))
+"""
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("np_, per_group", [(3, 1), (4, 2)])
+def test_task_farm_hands_out_every_task_once_longest_first(np_, per_group):
+    mpiexec = shutil.which("mpiexec")
+    if mpiexec is None:
+        pytest.skip("mpiexec not found")
+    env = dict(os.environ, **MPI_ENV, PYTHONPATH=ROOT)
+    proc = subprocess.run([mpiexec, "-n", str(np_), sys.executable, "-c", FARM_SCRIPT,
+                           str(per_group)], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    ranks = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert len(ranks) == np_
+    assert [r["group"] for r in ranks] == [i // per_group for i in range(np_)]
+    assert [r["leader"] for r in ranks] == [i % per_group == 0 for i in range(np_)]
+    # Ties keep the list order; every rank of a group runs the group's tasks.
+    assert all(r["order"] == ["t1", "t3", "t6", "t4", "t0", "t5", "t2"] for r in ranks)
+    assert all(r["same_in_group"] for r in ranks)
+    taken = sorted(k for r in ranks if r["leader"] for k, _ in r["mine"])
+    assert taken == list(range(7))  # each task to exactly one group
+    # The caller's slot: every leader added 10 per task, seen the same on every rank.
+    assert all(r["total"] == 70 for r in ranks)
+
+
+def test_task_farm_refuses_groups_that_do_not_divide_the_ranks():
+    from mpi4py import MPI
+
+    from pnm_petsc.running.farm import TaskFarm
+
+    with pytest.raises(ValueError, match="do not divide"):
+        TaskFarm(MPI.COMM_WORLD, [], ranks_per_group=MPI.COMM_WORLD.size + 1)

@@ -1,14 +1,16 @@
 """The pure pieces of the verification report (pnm_petsc.verify): measures, the
 invasion-percolation reference, the classifier, the report writer, one farmed task."""
 
+import collections
 import itertools
 import json
 
 import numpy as np
 import pytest
 
+from pnm_petsc.post.patterns import classify_pattern
 from pnm_petsc.verify import ipref
-from pnm_petsc.verify.classify import agrees, classify, lenormand_domain
+from pnm_petsc.verify.classify import agrees, lenormand_domain
 from pnm_petsc.verify.measures import (
     boundary_fraction,
     fractal_dimension,
@@ -50,40 +52,88 @@ def test_measures():
     assert is_monotone([3, 2, 2.005], increasing=False, tol=0.01)
 
 
+def _radius(r_nodes, i, j, d):
+    """Throat ``d`` (W, E, S, N) of pore ``(i, j)``: the node edge it crosses (MODEL.md 1)."""
+    # Pore (i, j) sits between nodes i, i+1 and j, j+1: its west and east throats cross
+    # the y-edges at nodes i and i+1, its south and north throats the x-edges at j and j+1.
+    return (r_nodes[1, i, j], r_nodes[1, i + 1, j], r_nodes[0, i, j], r_nodes[0, i, j + 1])[d]
+
+
+NEIGHBOURS = ((-1, 0), (1, 0), (0, -1), (0, 1))  # W, E, S, N
+
+
+def _trapped_by_flood_fill(free):
+    """Pores of ``free`` that no path of ``free`` pores joins to the outer ring (a BFS)."""
+    Nx, Ny = free.shape
+    reached = np.zeros_like(free)
+    queue = collections.deque()
+    for i, j in itertools.product(range(Nx), range(Ny)):
+        if free[i, j] and (i in (0, Nx - 1) or j in (0, Ny - 1)):
+            reached[i, j] = True
+            queue.append((i, j))
+    while queue:
+        i, j = queue.popleft()
+        for di, dj in NEIGHBOURS:
+            ni, nj = i + di, j + dj
+            if 0 <= ni < Nx and 0 <= nj < Ny and free[ni, nj] and not reached[ni, nj]:
+                reached[ni, nj] = True
+                queue.append((ni, nj))
+    return free & ~reached
+
+
 def _brute_force_ip(r_nodes, Nx, Ny, trapping):
-    """IP without a heap: every step scans every front throat for the widest."""
-    R = ipref.pore_throats(r_nodes)
-    inv = ipref.cluster_mask([], Nx, Ny)
+    """IP without a heap or labelling: every step scans every front throat for the widest,
+    and (with trapping) floods the defending fluid from the outer ring after every step."""
+    inv = np.zeros((Nx, Ny), dtype=bool)
+    inv[Nx // 2 - 1: Nx // 2 + 1, Ny // 2 - 1: Ny // 2 + 1] = True  # the inlet
     trapped = np.zeros_like(inv)
-    ring = np.zeros_like(inv)
-    ring[[0, -1], :] = ring[:, [0, -1]] = True
     order = []
     while True:
         best = None
         for i, j in itertools.product(range(Nx), range(Ny)):
             if not inv[i, j]:
                 continue
-            for d, (di, dj) in enumerate(ipref.DIRS):
+            for d, (di, dj) in enumerate(NEIGHBOURS):
                 ni, nj = i + di, j + dj
                 if 0 <= ni < Nx and 0 <= nj < Ny and not inv[ni, nj] and not trapped[ni, nj]:
-                    if best is None or R[d, i, j] > best[0]:
-                        best = (R[d, i, j], ni, nj)
+                    if best is None or _radius(r_nodes, i, j, d) > best[0]:
+                        best = (_radius(r_nodes, i, j, d), ni, nj)
         _, i, j = best
         inv[i, j] = True
         order.append((i, j))
-        if ring[i, j]:
+        if i in (0, Nx - 1) or j in (0, Ny - 1):
             return order
         if trapping:
-            trapped |= ipref._enclosed(~inv & ~trapped, ring)
+            trapped |= _trapped_by_flood_fill(~inv & ~trapped)
+
+
+def test_flood_fill_reference_on_a_hand_made_grid():
+    # An invaded ring (x) around four defending pores: trapped; open the ring: none is.
+    rows = ["......",
+            ".xxxx.",
+            ".x..x.",
+            ".x..x.",
+            ".xxxx.",
+            "......"]
+    invaded = np.array([[c == "x" for c in row] for row in rows])
+    want = np.zeros_like(invaded)
+    want[2:4, 2:4] = True
+    np.testing.assert_array_equal(_trapped_by_flood_fill(~invaded), want)
+    invaded[4, 2] = False  # a gap to the ring through (4, 2), (5, 2)
+    assert not _trapped_by_flood_fill(~invaded).any()
 
 
 @pytest.mark.parametrize("trapping", [True, False])
 def test_ip_reference_against_brute_force(trapping):
-    for seed in range(3):
+    trapping_mattered = 0
+    for seed in range(6):
         r = ipref.serial_radii(12, 12, seed, 0.9)
         got = ipref.invasion_percolation(r, 12, 12, trapping=trapping)
         assert got == _brute_force_ip(r, 12, 12, trapping)
         assert len(set(got)) == len(got)
+        trapping_mattered += got != ipref.invasion_percolation(r, 12, 12,
+                                                               trapping=not trapping)
+    assert trapping_mattered  # some realization traps defending fluid on the way
 
 
 def test_ip_trapping_on_a_constructed_network():
@@ -110,14 +160,16 @@ def test_ip_trapping_on_a_constructed_network():
 def test_serial_radii_are_the_simulator_realization(comm):
     from pnm_petsc.model.config import Config
     from pnm_petsc.solver.simulation import Simulation
+    from pnm_petsc.verify.runs import _gather
 
     cfg = Config.from_dict(dict(Nx=8, Ny=6, lam=0.7, seed=5, mechanics=False))
     sim = Simulation(cfg, comm)
     try:
-        if comm.getSize() == 1:
-            np.testing.assert_array_equal(sim.r0, ipref.serial_radii(8, 6, 5, 0.7, cfg.rbar))
+        # The whole network on every rank, whatever the number of ranks.
+        r0 = comm.tompi4py().bcast(_gather(sim, ("r0",)))["r0"]
     finally:
         sim.destroy()
+    np.testing.assert_array_equal(r0, ipref.serial_radii(8, 6, 5, 0.7, cfg.rbar))
 
 
 def test_classifier_on_synthetic_patterns():
@@ -131,8 +183,17 @@ def test_classifier_on_synthetic_patterns():
                        (fingers, "viscous fingering")):
         ind = dict(S_p=mask.mean(), boundary=boundary_fraction(mask),
                    ip_overlap=ip_overlap(mask, r))
-        assert classify(ind) == want, (want, ind)
-    assert classify(dict(S_p=0.2, boundary=0.3)) == "compact"
+        assert classify_pattern(ind) == want, (want, ind)
+    assert classify_pattern(dict(S_p=0.2, boundary=0.3)) == "compact"
+    # The verification's indicators decide over the run-file ones (docs/verification.md).
+    assert classify_pattern(dict(S_p=0.2, ip_overlap=0.6, active_fraction=0.9)) == \
+        "capillary fingering"
+    assert classify_pattern(dict(S_p=0.2, ip_overlap=0.4, active_fraction=0.01, Ca=1e-8)) == \
+        "viscous fingering"
+    assert classify_pattern(dict(S_p=0.2, boundary=0.3, ip_overlap=0.9)) == "compact"
+    # Without them the figures' rules apply (docs/figures.md).
+    assert classify_pattern(dict(S_p=0.2, boundary=0.6, active_fraction=0.01)) == \
+        "capillary fingering"
     assert lenormand_domain(-4, -3) == "viscous fingering"
     assert lenormand_domain(3, -2) == "stable displacement"
     assert lenormand_domain(0, -8) == "capillary fingering"
@@ -170,11 +231,37 @@ def test_one_task_runs_and_reports(comm):
     task = Task("t", cfg=dict(case="small", Nx=8, Ny=8, mechanics=False, snapshot_pv=0.0),
                 fields=("invaded", "r", "t_invaded"))
     res = execute(task, comm)
-    if comm.getRank() == 0:
-        assert res["status"] == "complete", res["error"]
-        assert res["fields"]["r"].shape == (2, 9, 9)
-        assert res["fields"]["invaded"].sum() == np.isfinite(res["fields"]["t_invaded"]).sum()
-        assert res["summary"]["percolated"] and res["series"]["volume_error"].max() < 1e-12
+    # Every rank checks every rank's result: the result on rank 0, None on the others.
+    results = comm.tompi4py().allgather(res)
+    assert all(r is None for r in results[1:])
+    res = results[0]
+    assert res is not None and res["status"] == "complete", res and res["error"]
+    assert res["ranks"] == comm.getSize()
+    assert res["fields"]["r"].shape == (2, 9, 9)
+    assert res["fields"]["invaded"].sum() == np.isfinite(res["fields"]["t_invaded"]).sum()
+    assert res["summary"]["percolated"] and res["series"]["volume_error"].max() < 1e-12
+
+
+def _square(x):
+    if x == 3:
+        raise ValueError("three")
+    return dict(y=x * x)
+
+
+def test_run_tasks_farms_every_task_once(comm):
+    from pnm_petsc.verify.farm import run_tasks
+    from pnm_petsc.verify.runs import Task
+
+    tasks = [Task(f"t{i}", fn=_square, args=dict(x=i), cost=float(i % 3)) for i in range(6)]
+    tasks.append(Task("everyone", fn=_square, args=dict(x=10), ranks=0))
+    out = comm.tompi4py().bcast(run_tasks(tasks, label="test", log=False))
+    assert sorted(out) == sorted(t.key for t in tasks)
+    assert out["everyone"]["y"] == 100 and out["everyone"]["ranks"] == comm.getSize()
+    for i in (0, 1, 2, 4, 5):
+        assert out[f"t{i}"]["status"] == "complete" and out[f"t{i}"]["y"] == i * i
+        assert out[f"t{i}"]["ranks"] == 1  # a one-rank group
+    # A failing task is recorded and the others go on.
+    assert out["t3"]["status"] == "failed" and "three" in out["t3"]["error"]
 
 
 def test_check_groups_cover_every_check_once_with_conservation_last():

@@ -50,6 +50,11 @@ def _reference(a):
     return np.stack([2 * a * i, 2 * a * j], axis=-1)  # (Nx+1, Ny+1, 2)
 
 
+def _coord_tol(xy):
+    """The sidecar stores float32 coordinates: half an ulp of the largest, rounded up."""
+    return float(np.spacing(np.float32(np.abs(xy).max())))
+
+
 # ---------------------------------------------------------------------------- the files
 def test_files_next_to_the_run_file_referencing_its_datasets(run, xdmf):
     assert xdmf == str(run.with_suffix(".xdmf")) and os.path.isfile(xdmf)
@@ -106,8 +111,10 @@ def test_sidecar_topology_and_geometry(run, xdmf):
     np.testing.assert_allclose(area, (2 * a) ** 2, rtol=1e-12)
     assert sorted(geo) == [name for name, _, _ in snaps]
     for name, _, fields in snaps:
-        np.testing.assert_allclose(geo[name], (ref_ij + fields["u"]).reshape(-1, 2), rtol=0,
-                                   atol=1e-18)
+        want = (ref_ij + fields["u"].astype(np.float64)).reshape(-1, 2)
+        assert geo[name].dtype == np.float32
+        np.testing.assert_array_equal(geo[name], want.astype(np.float32))
+        np.testing.assert_allclose(geo[name], want, rtol=0, atol=_coord_tol(want))
 
 
 # ---------------------------------------------------------------------------- VTK
@@ -181,16 +188,16 @@ def _check_loaded(loaded, run):
         np.testing.assert_array_equal(u[:, :2], fields["u"].reshape(-1, 2))
         assert not u[:, 2:].any()
         pts = vtk_to_numpy(grid.GetPoints().GetData())
-        np.testing.assert_allclose(pts[:, :2], (ref + fields["u"]).reshape(-1, 2), rtol=0,
-                                   atol=1e-18)
+        xy = ref + fields["u"].astype(np.float64)
+        tol = _coord_tol(xy)
+        np.testing.assert_allclose(pts[:, :2], xy.reshape(-1, 2), rtol=0, atol=tol)
         assert not pts[:, 2].any()
         # Cell (i, j)'s points are the corners of pore (i, j) of the deformed mesh.
-        xy = ref + fields["u"]
         for i, j in ((0, 0), (4, 7), (Nx - 1, Ny - 1)):
             ids = grid.GetCell(i * Ny + j).GetPointIds()
             corners = pts[[ids.GetId(c) for c in range(4)], :2]
             want = xy[[i, i + 1, i + 1, i], [j, j, j + 1, j + 1]]
-            np.testing.assert_allclose(corners, want, rtol=0, atol=1e-18)
+            np.testing.assert_allclose(corners, want, rtol=0, atol=tol)
         assert np.ptp(fields["p"]) > 0 and np.ptp(fields["s"]) > 0 and np.abs(fields["u"]).max() > 0
 
 
@@ -208,6 +215,29 @@ def test_xdmf_elsewhere_refers_back_to_the_run_file(reader_class, run, tmp_path)
     rel = os.path.relpath(run, out.parent)
     assert f"{rel}:/snapshots/0000/s" in text and str(tmp_path) not in text
     _check_loaded(_load_all(reader_class, out), run)
+
+
+def test_function_geometry_refers_to_reference_and_u(run, tmp_path):
+    out = write_xdmf(run, tmp_path / "f.xdmf", geometry="function")
+    root = ET.parse(out).getroot()
+    domain = root.find("Domain")
+    functions = {d.get("Name"): d for d in domain.findall("DataItem")}
+    (series,) = domain.findall("Grid")
+    grids = series.findall("Grid")
+    assert len(functions) == len(grids) > 5
+    for grid in grids:
+        (item,) = grid.find("Geometry").findall("DataItem")
+        assert item.get("Reference") == "XML"
+        name = item.text.split('"')[1]
+        fn = functions[name]
+        assert fn.get("ItemType") == "Function" and fn.get("Function") == "$0 + $1"
+        ref, u = (d.text for d in fn.findall("DataItem"))
+        assert ref == "f-mesh.hdf5:/reference"
+        assert u == f"{os.path.relpath(run, tmp_path)}:/snapshots/{name[2:]}/u"
+    with h5py.File(mesh_path(out), "r") as m:
+        assert sorted(m) == ["reference", "topology"] and m.attrs["geometry"] == "function"
+    with pytest.raises(ValueError, match="geometry"):
+        write_xdmf(run, tmp_path / "g.xdmf", geometry="bogus")
 
 
 # ---------------------------------------------------------------------------- errors, CLI
@@ -233,6 +263,10 @@ def test_xdmf_main(run, tmp_path, capsys):
     assert xdmf_main([str(run), "-o", str(out)]) == 0
     assert out.is_file() and (tmp_path / "m-mesh.hdf5").is_file()
     assert "m.xdmf" in capsys.readouterr().out
+    assert xdmf_main([str(run), "-o", str(out), "--geometry", "function"]) == 0
+    with h5py.File(tmp_path / "m-mesh.hdf5", "r") as m:
+        assert "geometry" not in m
+    capsys.readouterr()
     bad = tmp_path / "bad.h5"
     bad.write_text("nope")
     for argv in ([str(bad)], [str(tmp_path / "missing.h5")], [], [str(run), "--bogus"]):

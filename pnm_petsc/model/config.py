@@ -7,6 +7,7 @@ MPI or PETSc, and every rank can build the same `Config` from the same inputs.
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -14,15 +15,18 @@ from pathlib import Path
 
 import numpy as np
 
+from .physics import e_star_from, hertz_force_stiffness, pore_volume
+
 try:
     import tomllib
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
-__all__ = ["CASES_DIR", "DT_MAX_UNCAPPED", "FIELDS", "Config", "ConfigError", "case_names",
-           "describe_fields", "find_case", "load_case", "parse_override", "resolve"]
+__all__ = ["CASES_DIR", "CONTACT_LAWS", "DT_MAX_UNCAPPED", "FIELDS", "MINDLIN_NU", "Config",
+           "ConfigError", "case_names", "describe_fields", "find_case", "load_case",
+           "parse_override", "resolve"]
 
-_STR_FIELDS = ("stop", "name")
+_STR_FIELDS = ("stop", "name", "snapshot_precision", "contact")
 #: The shipped presets (``runs/cases`` in a checkout links here, so they install with the
 #: package and ``Config.from_case("A")`` works from any directory).
 CASES_DIR = Path(__file__).resolve().parent / "cases"
@@ -57,11 +61,13 @@ def _is_none(v) -> bool:
     return v is None or (isinstance(v, str) and v.strip().lower() == "none")
 
 
-def _pore_volume(a: float, D: float) -> float:
-    return 4.0 * a * a * D * (1.0 - math.pi / 6.0)
 
 
 _INF = math.inf
+#: The step window (``fill_tol``) measured for invaders at least as viscous as the defender:
+#: pores whose fill time is within (1 + FILL_TOL_STABLE) of the step's first share the step
+#: (model note 11; verification check 7 judges it). Not yet the default: see note 11.
+FILL_TOL_STABLE = 2.0
 # key: (kind, lower, upper, interval, default shown by --help, meaning)
 _SPEC = {
     "Nx": ("even", 4, 100_000, "[]", "80", "pores along x"),
@@ -72,9 +78,13 @@ _SPEC = {
     "h0": ("real", 0, _INF, "()", "a/10", "initial contact contraction (m), < 2a"),
     "lam": ("real", 0, 1, "[)", "0.3", "throat-radius disorder"),
     "seed": ("int", 0, 2**63, "[)", "0", "disorder realization (HDF5 int64)"),
+    "contact": ("contact", 0, 0, "", "normal",
+                "contact law: normal (Hertz only) or mindlin (+ tangential springs)"),
     "E_star": ("real", 0, _INF, "()", "500e3", "contact modulus E* (Pa), not with E"),
     "E": ("real", 0, _INF, "()", "none", "Young's modulus (Pa), with nu"),
-    "nu": ("real", -1, 0.5, "()", "none", "Poisson's ratio: E* = E / (2 (1 - nu^2))"),
+    "nu": ("real", -1, 0.5, "()", "none",
+           "Poisson's ratio: E* = E / (2 (1 - nu^2)); mindlin: K_t/K_n, default 0.25"),
+    "mu_f": ("real", 0, _INF, "()", "0.5", "mindlin: grain friction, |T| <= mu_f F_n"),
     "mu_in": ("real", 0, _INF, "[)", "28e-3", "invading viscosity (Pa s), 0: inviscid"),
     "mu_def": ("real", 0, _INF, "()", "1e-3", "defending viscosity (Pa s)"),
     "q": ("real", 0, _INF, "()", "1e-6", "injection rate (m^3/s)"),
@@ -83,6 +93,8 @@ _SPEC = {
     "mechanics": ("bool", 0, 0, "", "true", "solve the solid (two-way coupling)"),
     "trapping": ("bool", 0, 0, "", "true", "trap enclosed defending fluid"),
     "fill_batch": ("int", 1, _INF, "[]", "1", "pores that fill per step"),
+    "fill_tol": ("real", 0, 1e3, "[]", "0 (one pore a step; try 2 if mu_in >= mu_def)",
+                 "pores filling within (1 + fill_tol) x the first fill time share a step"),
     "dt_max": ("real", 0, _INF, "()", "10 Vp/q", "time-step cap (s)"),
     "stop": ("stop", 0, 0, "", "percolation", "when to stop, X > 0"),
     "couple_rtol": ("real", 0, 1, "()", "1e-6", "coupling tolerance on max |dr| / rbar"),
@@ -94,31 +106,45 @@ _SPEC = {
     "haines_drop": ("real", 0, 1, "()", "0.05", "relative P_inj fall counted as Haines jump"),
     "k_stab": ("real", 0, _INF, "()", "1e-6 K(h0)", "Jacobian stabilisation stiffness (N/m)"),
     "snapshot_pv": ("real", 0, _INF, "[)", "0.05", "PV between snapshots, 0: none"),
+    "snapshot_precision": ("precision", 0, 0, "", "float32",
+                           "dtype of the snapshot fields s p u r_x r_y"),
     "max_steps": ("int", 0, _INF, "[]", "0", "safety cap on steps, 0: none"),
     "checkpoint_every_s": ("real", 0, _INF, "[)", "600",
                            "wall seconds between checkpoints, 0: on SIGTERM/SIGUSR1 only"),
     "name": ("name", 0, 0, "", "run", "run name"),
 }
-_NULLABLE = ("D", "rbar", "h0", "E_star", "E", "nu", "dt_max", "k_stab")
+_NULLABLE = ("D", "rbar", "h0", "E_star", "E", "nu", "dt_max", "k_stab", "fill_tol")
 # defaults that follow from fields earlier in FIELDS order (E_star is resolved with E, nu)
 _DEFAULTS = {
     "D": lambda r: 2.0 * r["a"],
     "rbar": lambda r: r["a"] / 2.0,
     "h0": lambda r: r["a"] / 10.0,
-    "dt_max": lambda r: 10.0 * _pore_volume(r["a"], r["D"]) / r["q"],
-    "k_stab": lambda r: 1e-6 * 2.0 * r["E_star"] * math.sqrt(r["a"] * r["h0"] / 2.0),
+    "dt_max": lambda r: 10.0 * pore_volume(r["a"], r["D"]) / r["q"],
+    "k_stab": lambda r: 1e-6 * float(hertz_force_stiffness(r["h0"], r["E_star"], r["a"])[1]),
+    # The window is as accurate as one pore a step on stable fronts only (verification
+    # check 7, model note 11): a less viscous invader fingers, and its fingers are chaotic.
+    # Opt-in until verification check 7 (128 x 128) has passed in full: see model note 11.
+    "fill_tol": lambda r: 0.0,
 }
+#: Keys whose resolved default may be 0.
+_ZERO_DEFAULT_OK = ("fill_tol",)
 #: A ``dt_max`` (s) that never binds, for runs with ``fill_batch`` > 1: the default (the
 #: time to inject 10 pore volumes, MODEL.md section 8) holds a step to about 10 pores.
 DT_MAX_UNCAPPED = 1e6
+#: Contact laws (MODEL.md section 6) and the Poisson ratio ``contact = "mindlin"`` takes when
+#: ``nu`` is not given (K_t / K_n = 2 (1 - nu) / (2 - nu) = 6/7).
+CONTACT_LAWS = ("normal", "mindlin")
+MINDLIN_NU = 0.25
 _STOP_FORM = "'percolation', 'pv:X' or 'time:X' with X > 0 (pore volumes or seconds)"
 
 
 def _rule(n: str) -> str:
     kind, lo, hi, iv = _SPEC[n][:4]
-    if kind in ("bool", "stop", "name"):
+    if kind in ("bool", "stop", "name", "precision", "contact"):
         return {"bool": "true or false", "stop": _STOP_FORM,
-                "name": "a non-empty string without path separators"}[kind]
+                "name": "a non-empty string without path separators",
+                "precision": "'float32' or 'float64'",
+                "contact": "'normal' or 'mindlin'"}[kind]
     up = {_INF: "", 2**63: "2**63", math.pi / 2: "pi/2"}.get(hi, f"{hi:g}")
     if not up:
         return f"{'>=' if iv[0] == '[' else '>'} {lo:g}"
@@ -137,6 +163,14 @@ def _check(n: str, v, r: dict):
         if not isinstance(v, str) or not v.strip() or any(c in v for c in "/\\\0"):
             raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
         return v
+    if kind == "precision":
+        if not isinstance(v, str) or v.strip().lower() not in ("float32", "float64"):
+            raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
+        return v.strip().lower()
+    if kind == "contact":
+        if not isinstance(v, str) or v.strip().lower() not in CONTACT_LAWS:
+            raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
+        return v.strip().lower()
     number = (int, np.integer) if kind != "real" else (int, float, np.integer, np.floating)
     if isinstance(v, bool | np.bool_) or not isinstance(v, number):
         what = "a number" if kind == "real" else "an integer"
@@ -179,15 +213,23 @@ def _stop(v, mu_in: float) -> str:
 
 def _stiffness(r: dict, derived: set) -> None:
     es, e, nu = r["E_star"], r["E"], r["nu"]
+    mindlin = r["contact"] == "mindlin"
     if e is not None and es is not None:
         raise ConfigError("E", f"give either E_star, or E and nu, not both: got E_star = {es!r} "
                           f"and E = {e!r}")
-    if (e is None) != (nu is None):
+    # With contact = "mindlin" nu also sets K_t / K_n, so it may come with E_star alone.
+    if (e is not None and nu is None) or (nu is not None and e is None and not mindlin):
         raise ConfigError("nu" if nu is None else "E", "E and nu go together (give either "
-                          f"E_star, or E > 0 and -1 < nu < 0.5), got E = {_show(e)} and "
-                          f"nu = {_show(nu)}")
+                          f"E_star, or E > 0 and -1 < nu < 0.5; nu alone only with contact = "
+                          f"'mindlin'), got E = {_show(e)} and nu = {_show(nu)}")
+    if mindlin and nu is None:
+        nu = r["nu"] = MINDLIN_NU
+        derived.add("nu")
+    if mindlin and nu < 0:
+        raise ConfigError("nu", f"nu must be in [0, 0.5) with contact = 'mindlin' (K_t / K_n = "
+                          f"2 (1 - nu) / (2 - nu)), got {nu!r}")
     if es is None:
-        es = r["E_star"] = 500e3 if e is None else e / (2.0 * (1.0 - nu * nu))
+        es = r["E_star"] = 500e3 if e is None else e_star_from(e, nu)
         derived.add("E_star")
     if not math.isfinite(es):
         raise ConfigError("E_star", f"E_star = E / (2 (1 - nu^2)) must be finite, got {es!r} "
@@ -202,7 +244,7 @@ def _validate(v: Mapping) -> tuple[dict, set]:
             r[n] = _DEFAULTS[n](r) if n in _DEFAULTS else None
             if n in _DEFAULTS:
                 derived.add(n)
-                if not (math.isfinite(r[n]) and r[n] > 0):
+                if not (math.isfinite(r[n]) and (r[n] > 0 or n in _ZERO_DEFAULT_OK)):
                     raise ConfigError(n, f"{n} resolved to {r[n]!r} from its default "
                                       f"{_SPEC[n][4]}; give it as a finite number > 0")
         else:
@@ -224,7 +266,8 @@ class Config:
 
     Constructing a Config validates it and replaces the None defaults of `D`, `rbar`,
     `h0`, `E_star`, `dt_max` and `k_stab` by their resolved values; `E` and `nu` stay
-    as given. Invalid values raise `ConfigError`.
+    as given, except that ``contact = "mindlin"`` resolves a missing `nu` to `MINDLIN_NU`.
+    Invalid values raise `ConfigError`.
     """
 
     Nx: int = 80
@@ -235,9 +278,11 @@ class Config:
     h0: float | None = None
     lam: float = 0.3
     seed: int = 0
+    contact: str = "normal"
     E_star: float | None = None
     E: float | None = None
     nu: float | None = None
+    mu_f: float = 0.5
     mu_in: float = 28e-3
     mu_def: float = 1e-3
     q: float = 1e-6
@@ -246,6 +291,7 @@ class Config:
     mechanics: bool = True
     trapping: bool = True
     fill_batch: int = 1
+    fill_tol: float | None = None
     dt_max: float | None = None
     stop: str = "percolation"
     couple_rtol: float = 1e-6
@@ -255,6 +301,7 @@ class Config:
     haines_drop: float = 0.05
     k_stab: float | None = None
     snapshot_pv: float = 0.05
+    snapshot_precision: str = "float32"
     max_steps: int = 0
     checkpoint_every_s: float = 600.0
     name: str = "run"
@@ -300,6 +347,125 @@ class Config:
         base = {n: getattr(self, n) for n in FIELDS if n not in self._derived}
         return Config.from_dict(_merge(base, kw))
 
+    @classmethod
+    def from_case(cls, case: str | Path | None = None, /, **overrides) -> Config:
+        """The defaults, then a case file, then keyword overrides: ``resolve`` for Python.
+
+        Parameters
+        ----------
+        case : str, Path or None
+            A preset name (``"A"``, ``"small"``, see `case_names`) or a case file path
+            (found by `find_case`); None for the defaults alone.
+        **overrides
+            Configuration keys and values, as Python values (``lam=0.5``, ``stop="pv:2"``,
+            ``mechanics=False``); None selects a key's default (``dt_max=None``), as
+            ``--set dt_max=none`` does.
+
+        Returns
+        -------
+        Config
+
+        Raises
+        ------
+        ConfigError
+            The same checks and messages as the command line; a bad value from the case
+            file says so (``case file 'A': lam must be ...``).
+
+        Examples
+        --------
+        >>> Config.from_case("A", lam=0.5, Nx=40).Nx
+        40
+        """
+        return _layered(case, overrides, None)
+
+    @classmethod
+    def from_file(cls, path: str | Path, /, **overrides) -> Config:
+        """Like `from_case`, for a case file only (no lookup among the presets).
+
+        Raises
+        ------
+        ConfigError
+            No such file, unreadable or malformed TOML, a bad key or value.
+        """
+        if not Path(path).is_file():
+            raise ConfigError(None, f"case file '{path}' not found (Config.from_case also "
+                                    f"looks among the presets: {', '.join(case_names())})")
+        return _layered(path, overrides, None)
+
+    @classmethod
+    def from_toml(cls, text: str, /, **overrides) -> Config:
+        """Parse case-file text (what `to_toml` writes), then apply keyword overrides.
+
+        Raises
+        ------
+        ConfigError
+            Malformed TOML, a table, an unknown key or a bad value.
+        """
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(None, f"not valid TOML: {err}") from None
+        _check_table(data, "")
+        return _layered(data, overrides, None)
+
+    def to_dict(self, derived: bool = True) -> dict:
+        """Every key and its value (JSON-friendly: numbers, booleans, strings, None).
+
+        Parameters
+        ----------
+        derived : bool
+            True: the resolved values of the keys that came from their defaults (``D``,
+            ``rbar``, ...). False: those keys as None, so that `from_dict` derives them
+            again (``replace(a=...)`` then still rescales ``D``).
+
+        Returns
+        -------
+        dict
+            ``Config.from_dict(cfg.to_dict(derived)) == cfg`` either way.
+        """
+        return {n: None if not derived and n in self._derived else getattr(self, n)
+                for n in FIELDS}
+
+    def to_toml(self) -> str:
+        """This configuration as a case file: every key given, the derived ones as comments.
+
+        ``Config.from_toml(cfg.to_toml()) == cfg``, and the keys that came from their
+        defaults stay derived (the file writes them as comments).
+        """
+        lines = [f"# pnm_petsc case {self.name!r}: {self.Nx} x {self.Ny} pores "
+                 "(written by Config.to_toml)"]
+        for n in FIELDS:
+            v = getattr(self, n)
+            if n in self._derived:
+                lines.append(f"# {n} = {_toml_value(v)}  (derived)")
+            elif v is not None:
+                lines.append(f"{n} = {_toml_value(v)}")
+        return "\n".join(lines) + "\n"
+
+    def to_overrides(self) -> list[str]:
+        """The ``--set`` values that make this configuration from the defaults.
+
+        Returns
+        -------
+        list of str
+            ``key=value`` for every key given (not derived) whose value differs from the
+            default; ``resolve(None, cfg.to_overrides()) == cfg``.
+        """
+        base = Config()
+        return [f"{n}={_toml_value(getattr(self, n))}" for n in FIELDS
+                if n not in self._derived and getattr(self, n) is not None
+                and getattr(self, n) != getattr(base, n)]
+
+    def __str__(self) -> str:
+        width = max(len(n) for n in FIELDS)
+        lines = [f"Config {self.name!r}: {self.Nx} x {self.Ny} pores, stop at {self.stop}"]
+        for n in FIELDS:
+            v = getattr(self, n)
+            text = "none" if v is None else _toml_value(v)
+            lines.append(f"  {n:<{width}} = {text}" + ("  (derived)" if n in self._derived
+                                                       else ""))
+        return "\n".join(lines)
+
     def to_attrs(self) -> dict:
         """Every field as an HDF5-friendly scalar (None as "none"), plus derived `Vp`."""
         out = {n: "none" if getattr(self, n) is None else getattr(self, n) for n in FIELDS}
@@ -309,7 +475,7 @@ class Config:
     @property
     def Vp(self) -> float:
         """Pore volume ``4 a^2 D (1 - pi/6)`` (m^3)."""
-        return _pore_volume(self.a, self.D)
+        return pore_volume(self.a, self.D)
 
     @property
     def n_pores(self) -> int:
@@ -330,9 +496,38 @@ class Config:
 
 FIELDS = [f.name for f in fields(Config) if not f.name.startswith("_")]
 
+
+def _checked_init(init):
+    # An unknown keyword is a ConfigError naming the closest key, as in case files and
+    # --set, rather than the TypeError of the generated __init__.
+    @functools.wraps(init)
+    def __init__(self, *args, **kw):
+        _check_keys(kw)
+        init(self, *args, **kw)
+
+    return __init__
+
+
+Config.__init__ = _checked_init(Config.__init__)
+
+
+def _toml_value(v) -> str:
+    """A configuration value as TOML, which is also how ``--set`` reads it."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)  # the shortest text that reads back as the same number
+    if isinstance(v, str):
+        special = {'"': '\\"', "\\": "\\\\"}
+        return '"' + "".join(special.get(c) or (f"\\u{ord(c):04x}" if ord(c) < 32
+                                                or ord(c) == 127 else c) for c in v) + '"'
+    raise TypeError(f"no TOML form for {v!r}")
+
+
 def describe_fields() -> str:
     """One line per config key: name, default, allowed values and meaning (for --help)."""
-    short = {"bool": "true|false", "stop": "percolation|pv:X|time:X", "name": "string"}
+    short = {"bool": "true|false", "stop": "percolation|pv:X|time:X", "name": "string",
+             "precision": "float32|float64", "contact": "normal|mindlin"}
     lines = []
     width = max(len(n) for n in FIELDS) + 2
     for n in FIELDS:
@@ -360,10 +555,11 @@ def _merge(base: Mapping, layer: Mapping) -> dict:
     # a later layer that sets the stiffness one way overrides an earlier one set the other way
     out = dict(base)
     if "E_star" in layer:
-        for n in ("E", "nu"):
+        # nu goes with E; alone (contact = "mindlin": K_t / K_n) it stays with E_star
+        for n in ("E", "nu") if "E" in out else ("E",):
             if n not in layer:
                 out.pop(n, None)
-    if ("E" in layer or "nu" in layer) and "E_star" not in layer:
+    if "E" in layer and "E_star" not in layer:
         out.pop("E_star", None)
     out.update(layer)
     return out
@@ -435,12 +631,16 @@ def load_case(path: str | Path) -> dict:
         raise ConfigError(None, f"case file '{path}' is not UTF-8 text: {err}") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(None, f"case file '{path}' is not valid TOML: {err}") from None
+    _check_table(data, f"case file '{path}': ")
+    return data
+
+
+def _check_table(data: Mapping, where: str) -> None:
     for key, value in data.items():
         if isinstance(value, dict):
-            raise ConfigError(key, f"case file '{path}': '{key}' is a table, but case files "
-                              "are flat (key = value lines only, no [sections] or dotted keys)")
-    _check_keys(data, where=f"case file '{path}': ")
-    return data
+            raise ConfigError(key, f"{where}'{key}' is a table, but case files are flat "
+                              "(key = value lines only, no [sections] or dotted keys)")
+    _check_keys(data, where=where)
 
 
 def parse_override(text: str) -> tuple[str, object]:
@@ -499,13 +699,25 @@ def resolve(case_path: str | Path | None, overrides: Sequence[str] = ()) -> Conf
     ConfigError
         The message says whether the bad value came from the case file or from --set.
     """
-    case = load_case(case_path) if case_path is not None else {}
-    layer = dict(parse_override(t) for t in overrides)
+    return _layered(case_path, dict(parse_override(t) for t in overrides), "--set")
+
+
+def _layered(case, layer: Mapping, layer_src: str | None) -> Config:
+    """Defaults, the case (a file or preset name, an already read table, or None), then
+    ``layer``; an error names where its value came from (``layer_src`` None: unprefixed)."""
+    if isinstance(case, Mapping):
+        table, where = dict(case), "case"
+    else:
+        table, where = (load_case(case) if case is not None else {}), f"case file '{case}'"
     try:
-        return Config.from_dict(_merge(case, layer))
+        return Config.from_dict(_merge(table, layer))
     except ConfigError as err:
-        src = ("--set" if err.field in layer
-               else f"case file '{case_path}'" if err.field in case else None)
-        if src is None:
+        if err.field in layer:
+            if layer_src is None:
+                raise
+            src = layer_src
+        elif err.field in table:
+            src = where
+        else:
             raise
         raise ConfigError(err.field, f"{src}: {err.message}") from None

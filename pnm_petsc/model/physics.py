@@ -10,10 +10,16 @@ __all__ = [
     "effective_viscosity",
     "conductance",
     "entry_pressure",
-    "hertz_force",
-    "hertz_stiffness",
+    "meniscus_drive",
+    "meniscus_flux",
+    "plain_flux",
+    "hertz_force_stiffness",
+    "mindlin_ratio",
+    "shear_modulus_star",
+    "mindlin_stiffness",
+    "mindlin_force",
+    "skeletal_force",
     "radius_from_contraction",
-    "radius_rate",
     "e_star_from",
     "uniform_from_index",
 ]
@@ -98,50 +104,77 @@ def entry_pressure(r, sigma, theta=0.0):
     return 2.0 * sigma * np.cos(theta) / np.asarray(r, dtype=float)
 
 
-def hertz_force(h, E_star, a):
-    """Hertzian contact force ``(4/3) E* sqrt(a/2) h^(3/2)`` for ``h > 0``, 0 for open contacts.
+def meniscus_drive(dp, Pc):
+    """What drives a meniscus beyond its entry pressure: ``dp - Pc`` (MODEL.md section 3).
+
+    Positive: the meniscus flows; negative: it holds. The pressure solver decides the
+    active set from its sign (with a tolerance band, MODEL.md section 4).
 
     Parameters
     ----------
-    h : array_like
-        Contraction of the spring (m); ``h <= 0`` is an open contact.
-    E_star : float
-        Effective modulus (Pa).
-    a : float
-        Particle radius (m).
+    dp : array_like
+        Pressure difference ``p_i - p_j`` from the invaded pore ``i`` to the other (Pa).
+    Pc : array_like
+        Entry pressure of the throat (Pa).
 
     Returns
     -------
     ndarray
-        Compressive force (N), pushing the two nodes apart.
+        ``dp - Pc`` (Pa).
     """
-    hp = np.maximum(np.asarray(h, dtype=float), 0.0)
-    return (4.0 / 3.0) * E_star * np.sqrt(0.5 * a) * hp * np.sqrt(hp)
+    return np.asarray(dp, dtype=float) - Pc
 
 
-def hertz_stiffness(h, E_star, a):
-    """Tangent stiffness ``dF/dh = 2 E* sqrt(a h / 2)`` (0 for open contacts).
+def meniscus_flux(g, dp, Pc):
+    """Flux through a meniscus throat, ``q = g max(0, p_i - p_j - Pc)`` (MODEL.md section 3).
+
+    The continuous Washburn form: nothing until the pressure difference exceeds the entry
+    pressure, then the excess drives viscous flow. Drainage only: a meniscus never carries
+    flux back into the invaded pore.
 
     Parameters
     ----------
-    h : array_like
-        Contraction (m).
-    E_star : float
-        Effective modulus (Pa).
-    a : float
-        Particle radius (m).
+    g : array_like
+        Throat conductance (m^3 / (Pa s)), see :func:`conductance`.
+    dp : array_like
+        Pressure difference ``p_i - p_j`` from the invaded pore ``i`` to the other (Pa).
+    Pc : array_like
+        Entry pressure (Pa), see :func:`entry_pressure`.
 
     Returns
     -------
     ndarray
-        Stiffness (N/m).
+        Flux from the invaded pore into the other (m^3/s), ``>= 0`` for ``g >= 0``.
     """
-    hp = np.maximum(np.asarray(h, dtype=float), 0.0)
-    return 2.0 * E_star * np.sqrt(0.5 * a * hp)
+    return g * np.maximum(meniscus_drive(dp, Pc), 0.0)
+
+
+def plain_flux(g, dp):
+    """Flux through a plain throat (both pores invaded or neither), ``q = g (p_i - p_j)``.
+
+    An outlet throat is a plain throat to the reservoir at ``p = 0``: pass ``dp = p_i``.
+
+    Parameters
+    ----------
+    g : array_like
+        Throat conductance (m^3 / (Pa s)).
+    dp : array_like
+        Pressure difference ``p_i - p_j`` (Pa).
+
+    Returns
+    -------
+    ndarray
+        Flux from ``i`` to ``j`` (m^3/s), either sign.
+    """
+    return g * np.asarray(dp, dtype=float)
 
 
 def hertz_force_stiffness(h, E_star, a):
-    """:func:`hertz_force` and :func:`hertz_stiffness` together, with one square root.
+    """Hertzian contact force and its tangent stiffness (MODEL.md section 6, Eq. 4).
+
+    ``F = (4/3) E* sqrt(a/2) h^(3/2)`` and ``K = dF/dh = 2 E* sqrt(a h / 2)`` for ``h > 0``,
+    both 0 for open contacts (``h <= 0``). The one definition of the Hertz law: the solid's
+    residual, its Jacobian and its reference stiffness ``K(h0)`` use it.
 
     Parameters
     ----------
@@ -155,12 +188,174 @@ def hertz_force_stiffness(h, E_star, a):
     Returns
     -------
     F, K : ndarray
-        Force (N) and tangent stiffness (N/m).
+        Compressive force (N), pushing the two nodes apart, and tangent stiffness (N/m).
     """
     hp = np.maximum(np.asarray(h, dtype=float), 0.0)
     K = 2.0 * E_star * np.sqrt(0.5 * a * hp)
-    # F = (4/3) E* sqrt(a/2) h^(3/2) = (2/3) K h
+    # F = (4/3) E* sqrt(a/2) h^(3/2) = (2/3) K h: one square root for both
     return (2.0 / 3.0) * K * hp, K
+
+
+def mindlin_ratio(nu):
+    """``K_t / K_n = 2 (1 - nu) / (2 - nu)`` of two identical grains (Mindlin, no slip).
+
+    Parameters
+    ----------
+    nu : array_like
+        Poisson's ratio of the grains.
+
+    Returns
+    -------
+    ndarray
+        The ratio of the tangential to the normal contact stiffness at the same contact
+        radius (6/7 at ``nu = 0.25``, 1 at ``nu = 0``).
+    """
+    nu = np.asarray(nu, dtype=float)
+    return 2.0 * (1.0 - nu) / (2.0 - nu)
+
+
+def shear_modulus_star(E_star, nu):
+    """Effective shear modulus ``G*`` of two identical grains from ``E*`` and ``nu``.
+
+    ``G* = G / (2 (2 - nu))`` with ``G = E / (2 (1 + nu))`` and ``E = 2 (1 - nu^2) E*``,
+    i.e. ``G* = E* (1 - nu) / (2 (2 - nu))``, so that ``8 G* a_c / (2 E* a_c)`` is
+    :func:`mindlin_ratio`.
+
+    Parameters
+    ----------
+    E_star : float
+        Effective (normal) modulus ``E* = E / (2 (1 - nu^2))`` (Pa).
+    nu : float
+        Poisson's ratio of the grains.
+
+    Returns
+    -------
+    float
+        ``G*`` (Pa).
+    """
+    return E_star * (1.0 - nu) / (2.0 * (2.0 - nu))
+
+
+def mindlin_stiffness(h, E_star, a, nu):
+    """No-slip Mindlin tangential stiffness ``K_t = 8 G* a_c`` and its derivative in ``h``.
+
+    ``a_c = sqrt(a h / 2)`` is the Hertz contact radius of two spheres of radius ``a``
+    pressed together by ``h`` (so that ``K_n = 2 E* a_c`` is MODEL.md's Eq. 4); both are 0
+    for open contacts (``h <= 0``). ``dK_t/dh = K_t / (2 h)`` grows as ``h^(-1/2)`` as a
+    contact opens: the Jacobian's shear-normal terms, not the force, carry that singularity
+    (``T = K_t delta`` itself goes to 0 continuously).
+
+    Parameters
+    ----------
+    h : array_like
+        Contraction (m); ``nan`` (no spring) gives ``nan``.
+    E_star : float
+        Effective modulus (Pa).
+    a : float
+        Particle radius (m).
+    nu : float
+        Poisson's ratio of the grains.
+
+    Returns
+    -------
+    K_t, dK_t : ndarray
+        Tangential stiffness (N/m) and ``dK_t/dh`` (N/m^2).
+    """
+    h = np.asarray(h, dtype=float)
+    closed = h > 0.0
+    hp = np.where(closed, h, 1.0)
+    K_t = 8.0 * shear_modulus_star(E_star, nu) * np.sqrt(0.5 * a * hp)
+    dK_t = np.where(closed, K_t / (2.0 * hp), 0.0)
+    K_t = np.where(closed, K_t, 0.0)
+    nan = np.isnan(h)
+    if nan.any():
+        K_t, dK_t = np.where(nan, np.nan, K_t), np.where(nan, np.nan, dK_t)
+    return K_t, dK_t
+
+
+def mindlin_force(h, delta, E_star, a, nu, mu_f):
+    """Tangential contact force with Mindlin's partial slip and Coulomb's limit ``mu_f F_n``.
+
+    The Mindlin-Cattaneo curve of a contact sheared monotonically at constant normal load,
+    written in the current contraction ``h`` and the total tangential displacement
+    ``delta`` (README model note 12): with ``x = |delta| / delta_s`` and the sliding
+    displacement ``delta_s = mu_f h / (K_t0 / K_n)``,
+
+    ``T = sign(delta) mu_f F_n (1 - (1 - x)^(3/2))`` for ``x < 1``, ``sign(delta) mu_f F_n``
+    beyond (full slip), where ``F_n`` is the Hertz force and ``K_t0 = 8 G* a_c`` the no-slip
+    stiffness (:func:`mindlin_stiffness`, the slope at ``delta = 0``). Its tangent
+    stiffness is Mindlin's ``K_t0 (1 - |T| / (mu_f F_n))^(1/3)``; 0 on open contacts. All
+    derivatives stay bounded (by ``K_t0`` and ``mu_f K_n``) as a contact opens, which the
+    no-slip law ``K_t0(h) delta`` (``dT/dh ~ h^(-1/2)``) does not.
+
+    Parameters
+    ----------
+    h : array_like
+        Contraction (m); ``nan`` (no spring) gives ``nan``.
+    delta : array_like
+        Relative displacement across the contact axis (m).
+    E_star : float
+        Effective modulus (Pa).
+    a : float
+        Particle radius (m).
+    nu : float
+        Poisson's ratio of the grains.
+    mu_f : float
+        Friction coefficient, ``> 0``.
+
+    Returns
+    -------
+    T : ndarray
+        Tangential force (N), the sign of ``delta``: it resists the relative displacement.
+    k_t : ndarray
+        ``dT/d delta`` (N/m), in ``[0, K_t0]``.
+    c : ndarray
+        ``dT/dh`` at fixed ``delta`` (N/m^2): ``sign(delta) mu_f K_n (1 - (1 - x)^(1/2))``.
+    """
+    h = np.asarray(h, dtype=float)
+    delta = np.asarray(delta, dtype=float)
+    F_n, K_n = hertz_force_stiffness(h, E_star, a)
+    closed = h > 0.0
+    # delta_s = mu_f h / ratio; x = |delta| / delta_s (inf where open: full slip of nothing)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.where(closed, np.abs(delta) * mindlin_ratio(nu) / (mu_f * np.where(closed, h,
+                                                                                   1.0)),
+                     np.inf)
+    slip = x >= 1.0
+    # log1p / expm1: exact for small x, where 1 - (1 - x)^p would cancel
+    lg = np.log1p(-np.where(slip, 0.0, x))
+    sign = np.sign(delta)
+    T = sign * mu_f * F_n * np.where(slip, 1.0, -np.expm1(1.5 * lg))
+    K_t0 = mindlin_ratio(nu) * K_n
+    k_t = np.where(np.isnan(h), np.nan, np.where(slip, 0.0, K_t0 * np.exp(0.5 * lg)))
+    c = sign * mu_f * K_n * np.where(slip, 1.0, -np.expm1(0.5 * lg))
+    return T, k_t, c
+
+
+def skeletal_force(E_star, a, h0):
+    """The skeletal force scale ``Fsk = (4/3) E* (a/2)^(1/2) h0^(3/2)``, the Hertz force at ``h0``.
+
+    The publication's ``F_sk``: the force every contact carries in the initial confinement,
+    the scale of the dimensionless forces ``Fs/Fsk`` and ``Fc/Fsk`` (MODEL.md section 9)
+    and of the solid's force tolerances. Equal to the force of :func:`hertz_force_stiffness`
+    at ``h = h0`` up to round-off; this scalar form is the one the recorded ``Fs_Fsk`` and
+    ``Fc_Fsk`` use.
+
+    Parameters
+    ----------
+    E_star : float
+        Effective modulus (Pa).
+    a : float
+        Particle radius (m).
+    h0 : float
+        Initial contraction (m), positive.
+
+    Returns
+    -------
+    float
+        ``Fsk`` (N).
+    """
+    return (4.0 / 3.0) * E_star * np.sqrt(a / 2.0) * h0**1.5
 
 
 def radius_from_contraction(r0, h, h0, a):
@@ -188,25 +383,6 @@ def radius_from_contraction(r0, h, h0, a):
     e = 1.0 - np.asarray(h, dtype=float) / (2.0 * a)
     e0 = 1.0 - h0 / (2.0 * a)
     return r0 + a * (np.sqrt(1.0 + e * e) - np.sqrt(1.0 + e0 * e0))
-
-
-def radius_rate(h, a):
-    """``dr/dh = -(1 - eps) / (2 sqrt(1 + (1 - eps)^2))`` with ``eps = h/(2a)`` (Eq. 6).
-
-    Parameters
-    ----------
-    h : array_like
-        Contraction (m).
-    a : float
-        Particle radius (m).
-
-    Returns
-    -------
-    ndarray
-        Derivative of the throat radius with respect to the contraction.
-    """
-    e = 1.0 - np.asarray(h, dtype=float) / (2.0 * a)
-    return -e / (2.0 * np.sqrt(1.0 + e * e))
 
 
 def e_star_from(E, nu):

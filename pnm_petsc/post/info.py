@@ -13,9 +13,24 @@ def _fmt(value):
     return str(value)
 
 
+def _mb(n):
+    return f"{n / 1e6:.3g} MB"
+
+
+def _storage(st):
+    """``float32, gzip 1 + shuffle, chunks 256 x 256, 1.2 MB each`` (RunFile.storage)."""
+    if st["precision"] is None:
+        return "none"
+    chunks = " x ".join(str(n) for n in st["chunks"][:2]) if st["chunks"] else None
+    layout = f"chunks {chunks}" if chunks else "contiguous"
+    return (f"{st['precision']}, {st['compression']}, {layout}, "
+            f"{_mb(st['snapshot_bytes'])} each")
+
+
 def print_info(path, file=None):
-    """Print the configuration, summary and snapshot list of a run file; returns the exit
-    status (2, with one line on stderr, for a file that is not a readable run file)."""
+    """Print the configuration, summary, storage and snapshot list of a run file; returns
+    the exit status (2, with one line on stderr, for a file that is not a readable run
+    file)."""
     out = sys.stdout if file is None else file
     if path is None:
         print("error: info needs a run file: python -m pnm_petsc info RUN.h5", file=sys.stderr)
@@ -27,6 +42,7 @@ def print_info(path, file=None):
             ts = run.timeseries
             steps = ts.shape("t")[0] if "t" in ts else summary.get("steps")
             status = run.status
+            storage = run.storage()
     except RunFileError as exc:
         print(f"error: not a readable pnm_petsc run file: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -43,6 +59,9 @@ def print_info(path, file=None):
         print(f"[{title}]", file=out)
         for k, v in d.items():
             print(f"  {k} = {v}", file=out)
+    print("[storage]", file=out)
+    print(f"  snapshots = {_storage(storage)}", file=out)
+    print(f"  file = {_mb(storage['file_bytes'])}", file=out)
     print("[snapshots]", file=out)
     if snaps:
         print(f"  {'index':>5}  {'label':<12} {'step':>6}  {'t (s)':>12}  {'PV':>10}", file=out)

@@ -5,25 +5,33 @@
 ``python -m pnm_petsc regimes RUN*.h5 [-o DIR]``: each ``*_main(argv)`` returns the exit
 status (0 done, 2 bad input: one ``error:`` line naming the file and the problem).
 
-Importing this module imports neither PETSc, mpi4py nor matplotlib; matplotlib's Agg backend
-is selected inside the figure functions. Run files are read with
-:class:`pnm_petsc.post.reader.RunFile`
-(h5py, read-only, on one process); a :class:`~pnm_petsc.post.reader.RunFileError` is reported like
-any other bad input.
+From Python, :func:`plot` and :func:`compare` (``pnm_petsc.plot``, ``pnm_petsc.compare``)
+return the same figures as matplotlib ``Figure`` objects, for a run file path, an open
+:class:`~pnm_petsc.post.reader.RunFile` or the in-memory result of ``pnm_petsc.run``; the
+commands are built on them.
+
+Importing this module imports neither PETSc, mpi4py nor matplotlib. The figure functions
+select matplotlib's headless Agg backend unless the caller chose a backend (see
+:func:`~pnm_petsc.post.plotting_maps.use_agg`); the commands always use Agg. Run files are
+read with :class:`pnm_petsc.post.reader.RunFile` (h5py, read-only, on one process); a
+:class:`~pnm_petsc.post.reader.RunFileError` is reported like any other bad input.
 """
 
 import argparse
+import contextlib
 import os
 import sys
 
 from ..model.errors import EXIT_BAD_INPUT, EXIT_OK
-from .plotting_io import (  # noqa: F401 - the public API of the figures
+from .patterns import (  # noqa: F401 - the public API of the figures
     PATTERNS,
-    PlotError,
     classify_pattern,
+    pattern_indicators,
+)
+from .plotting_io import (  # noqa: F401 - the public API of the figures
+    PlotError,
     label_of,
     open_run,
-    pattern_indicators,
     select_snapshot,
 )
 from .reader import RunFile, RunFileError  # noqa: F401 - the public API of the figures
@@ -71,11 +79,83 @@ def _close(figs):
         plt.close(f)
 
 
+def _headless():
+    """The commands only write files: Agg, whatever backend the environment names."""
+    from .plotting_maps import use_agg
+
+    use_agg(force=True)
+
+
 def _safe(label):
     return "".join(c if c.isalnum() or c in "._-" else "_" for c in label)
 
 
+@contextlib.contextmanager
+def _opened(run):
+    """A run for the figure functions: a path is opened (and closed after), a run object
+    (:class:`~pnm_petsc.post.reader.RunFile`, an in-memory result) is used as it is."""
+    if isinstance(run, str | os.PathLike):
+        with open_run(os.fspath(run)) as r:
+            yield r
+    else:
+        yield run
+
+
+def _file_label(run):
+    """What names a run in a legend when its keys do not: the file name, or the run name
+    of an in-memory result (which has no file)."""
+    from .plotting_io import run_name
+
+    return os.path.basename(run.path) if run.path else run_name(run)
+
+
 # ------------------------------------------------------------------ plot
+def plot(run, snapshot=None, magnify=None):
+    """The figures of one run: pattern map, displacement map and pressure curves.
+
+    Parameters
+    ----------
+    run : str, os.PathLike, RunFile or in-memory result
+        A run file, or a run already open (:class:`~pnm_petsc.post.reader.RunFile`, the
+        result of ``pnm_petsc.run``).
+    snapshot : str, int or Snapshot, optional
+        The snapshot the maps show: a label (``"percolation"``, ``"end"``, ``"pv0.5"``), an
+        index (negative from the end) or a group name; default: ``percolation`` if the run
+        percolated, else the last.
+    magnify : float, optional
+        Displacement magnification of the pattern map; default: the largest displacement
+        shows as about 0.3 lattice spacing.
+
+    Returns
+    -------
+    dict
+        ``"pattern"``, ``"displacement"``, ``"pressure"``: matplotlib ``Figure`` objects,
+        still open (save them with ``fig.savefig``, close them with
+        ``matplotlib.pyplot.close``).
+
+    Raises
+    ------
+    PlotError
+        A path that is not a complete run file, an unknown snapshot, ``magnify <= 0``.
+    """
+    from .plotting_curves import pressure_curves
+    from .plotting_maps import displacement_map, pattern_map
+
+    if magnify is not None and not magnify > 0:
+        raise PlotError(f"magnify must be > 0, got {magnify}")
+    figs = {}
+    try:
+        with _opened(run) as r:
+            snap = select_snapshot(r, snapshot)
+            figs["pattern"] = pattern_map(r, snap, magnify=magnify)
+            figs["displacement"] = displacement_map(r, snap)
+            figs["pressure"] = pressure_curves(r)
+    except BaseException:
+        _close(figs.values())
+        raise
+    return figs
+
+
 def plot_run(path, outdir=None, snapshot=None, magnify=None, movie=False, close=True,
              dpi=DPI):
     """Write the pattern map, displacement map and pressure curves of one run.
@@ -85,8 +165,7 @@ def plot_run(path, outdir=None, snapshot=None, magnify=None, movie=False, close=
     (list of str, list of Figure)
         Files written and the figures (closed if ``close``).
     """
-    from .plotting_curves import pressure_curves
-    from .plotting_maps import displacement_map, pattern_map, pattern_movie
+    from .plotting_maps import pattern_movie
 
     if magnify is not None and not magnify > 0:
         raise PlotError(f"--magnify must be > 0, got {magnify}")
@@ -99,9 +178,13 @@ def plot_run(path, outdir=None, snapshot=None, magnify=None, movie=False, close=
         files = [os.path.join(outdir, f"pattern-{label}.png"),
                  os.path.join(outdir, f"displacement-{label}.png"),
                  os.path.join(outdir, "pressure.png")]
-        figs = [pattern_map(run, snap, magnify=magnify, path=files[0], dpi=dpi),
-                displacement_map(run, snap, path=files[1], dpi=dpi),
-                pressure_curves(run, path=files[2], dpi=dpi)]
+        figs = list(plot(run, snap, magnify).values())
+        try:
+            for file, fig in zip(files, figs, strict=True):
+                fig.savefig(file, dpi=dpi)
+        except OSError as exc:
+            _close(figs)
+            raise PlotError(f"{file}: cannot write ({exc.strerror or exc})") from None
         if movie:
             files += pattern_movie(run, os.path.join(outdir, "pattern"), magnify=magnify,
                                    dpi=max(40, int(dpi * 0.6)))
@@ -128,6 +211,7 @@ def plot_main(argv):
     _dpi_option(p)
     try:
         args = p.parse_args(argv)
+        _headless()
         files, _ = plot_run(args.run, args.out, args.snapshot, args.magnify, args.movie,
                             dpi=args.dpi)
     except HelpShown as exc:
@@ -152,6 +236,59 @@ def _open_all(paths):
     return runs
 
 
+def _compare_labels(runs, label=None):
+    """``(keys, labels)``: the configuration keys that label the runs (``label``, or the
+    keys whose values differ) and each run's legend label."""
+    from .plotting_curves import differing_keys, run_label
+
+    if label is not None:
+        missing = [r for r in runs if label not in r.config]
+        if missing:
+            raise PlotError(f"{missing[0].path or _file_label(missing[0])}: --label {label!r} "
+                            "is not a configuration key of this run file")
+        keys = [label]
+    else:
+        keys = differing_keys([r.config for r in runs])
+    labels = [run_label(r, keys, _file_label(r)) for r in runs]
+    if len(set(labels)) < len(labels):
+        labels = [f"{lab} ({_file_label(r)})" for lab, r in zip(labels, runs, strict=True)]
+    return keys, labels
+
+
+def _compare_title(keys):
+    return ("runs differing in " + ", ".join(keys)) if keys else "runs"
+
+
+def compare(runs, label=None):
+    """The pressure curves of several runs on one figure, labelled by what differs.
+
+    Parameters
+    ----------
+    runs : sequence of str, os.PathLike, RunFile or in-memory result
+        Run files or runs already open (as :func:`plot` takes them), mixed as you like.
+    label : str, optional
+        The configuration key that labels the runs; default: the keys whose values differ.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Still open (``fig.savefig``, ``matplotlib.pyplot.close``).
+
+    Raises
+    ------
+    PlotError
+        A path that is not a complete run file, or a ``label`` that is no key of a run.
+    """
+    from .plotting_curves import compare_figure
+
+    with contextlib.ExitStack() as stack:
+        opened = [stack.enter_context(_opened(r)) for r in runs]
+        if not opened:
+            raise PlotError("compare needs at least one run")
+        keys, labels = _compare_labels(opened, label)
+        return compare_figure(opened, labels, title=_compare_title(keys))
+
+
 def compare_runs(paths, outdir=None, label=None, close=True, dpi=DPI):
     """Overlay the pressure curves of several runs and tabulate their summaries.
 
@@ -160,29 +297,11 @@ def compare_runs(paths, outdir=None, label=None, close=True, dpi=DPI):
     dict
         ``keys`` (label keys), ``labels``, ``rows``, ``markdown``, ``files``, ``figure``.
     """
-    from .plotting_curves import (
-        compare_figure,
-        differing_keys,
-        markdown_table,
-        run_label,
-        summary_rows,
-        write_csv,
-    )
+    from .plotting_curves import compare_figure, markdown_table, summary_rows, write_csv
 
-    runs = _open_all(paths)
-    try:
-        if label is not None:
-            missing = [r.path for r in runs if label not in r.config]
-            if missing:
-                raise PlotError(f"{missing[0]}: --label {label!r} is not a configuration key "
-                                "of this run file")
-            keys = [label]
-        else:
-            keys = differing_keys([r.config for r in runs])
-        labels = [run_label(r, keys, os.path.basename(r.path)) for r in runs]
-        if len(set(labels)) < len(labels):
-            labels = [f"{lab} ({os.path.basename(r.path)})" for lab, r in zip(labels, runs,
-                                                                                strict=True)]
+    with contextlib.ExitStack() as stack:
+        runs = [stack.enter_context(_opened(p)) for p in paths]
+        keys, labels = _compare_labels(runs, label)
         if outdir is None:
             outdir = os.path.join(os.path.dirname(os.path.abspath(paths[0])), "compare-figures")
         _outdir(outdir)
@@ -190,11 +309,7 @@ def compare_runs(paths, outdir=None, label=None, close=True, dpi=DPI):
         csv_path = os.path.join(outdir, "compare.csv")
         write_csv(rows, csv_path, keys)
         png = os.path.join(outdir, "compare-pressure.png")
-        title = ("runs differing in " + ", ".join(keys)) if keys else "runs"
-        fig = compare_figure(runs, labels, title=title, path=png, dpi=dpi)
-    finally:
-        for r in runs:
-            r.close()
+        fig = compare_figure(runs, labels, title=_compare_title(keys), path=png, dpi=dpi)
     if close:
         _close([fig])
     return dict(keys=keys, labels=labels, rows=rows, markdown=markdown_table(rows),
@@ -215,6 +330,7 @@ def compare_main(argv):
     _dpi_option(p)
     try:
         args = p.parse_args(argv)
+        _headless()
         res = compare_runs(args.runs, args.out, args.label, dpi=args.dpi)
     except HelpShown as exc:
         return exc.code
@@ -276,6 +392,7 @@ def regimes_main(argv):
     _dpi_option(p)
     try:
         args = p.parse_args(argv)
+        _headless()
         res = regime_diagrams(args.runs, args.out, dpi=args.dpi)
     except HelpShown as exc:
         return exc.code

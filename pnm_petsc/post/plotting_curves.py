@@ -5,11 +5,10 @@ import math
 
 import numpy as np
 
+from .patterns import classify_pattern, pattern_indicators
 from .plotting_io import (
-    classify_pattern,
     fmt_num,
     haines,
-    pattern_indicators,
     percolated,
     pressure_unit,
     run_name,

@@ -1,12 +1,13 @@
-"""What the figures need of a run file, on top of :class:`pnm_petsc.post.reader.RunFile`, and
-the pattern classifier (no matplotlib, no PETSc).
+"""What the figures need of a run file, on top of :class:`pnm_petsc.post.reader.RunFile`
+(no matplotlib, no PETSc).
 
 Every file access goes through :class:`~pnm_petsc.post.reader.RunFile` (h5py, read-only,
 datasets read on first use). This module only adds what is specific to the figures:
 :func:`open_run` (the groups a figure needs, and errors as one ``FILE: problem`` line,
 :class:`PlotError`), the choice of a snapshot from a command-line spec
-(:func:`select_snapshot`), summary values as floats (:func:`stat`), and the pattern
-indicators and classifier. Groups the figures do not use (``/provenance``,
+(:func:`select_snapshot`), summary values as floats (:func:`stat`) and the units and
+numbers of the labels. The pattern indicators and classifier are
+:mod:`pnm_petsc.post.patterns`. Groups the figures do not use (``/provenance``,
 ``/checkpoint``, ...) are ignored.
 """
 
@@ -19,19 +20,6 @@ from .reader import RunFile, RunFileError, Snapshot
 
 #: Groups a run file must have for the figures.
 REQUIRED_GROUPS = ("config", "snapshots", "timeseries", "summary")
-
-# --- pattern classifier thresholds (docs/figures.md, "Pattern classes") -------------------
-#: Saturation (at percolation, else at the end) above which the pattern is compact.
-S_COMPACT = 0.5
-#: Mean fraction of the free menisci that flow in a step, below which the invasion advances
-#: essentially one meniscus at a time (invasion percolation): capillary fingering.
-ACTIVE_CAPILLARY = 0.2
-#: Fallback when no snapshot gives the active fraction: capillary fingering if Ca is below
-#: this, or if at least TRAPPED_CAPILLARY of the pores behind the front are trapped.
-CA_CAPILLARY = 1e-4
-TRAPPED_CAPILLARY = 0.1
-
-PATTERNS = ("compact", "viscous fingering", "capillary fingering")
 
 
 class PlotError(Exception):
@@ -179,94 +167,6 @@ def fields(snap, names=("s", "trapped", "u", "open_x", "open_y")):
     return {n: snap[n] for n in names}
 
 
-# ------------------------------------------------------------------ pattern indicators
-def count_menisci(s, trapped):
-    """Throats between an invaded pore (``s = 1``) and a free (non-trapped) one."""
-    inv = np.asarray(s) >= 1.0
-    free = ~inv & (np.asarray(trapped) == 0)
-    return int(np.count_nonzero(inv[:-1] & free[1:]) + np.count_nonzero(free[:-1] & inv[1:])
-               + np.count_nonzero(inv[:, :-1] & free[:, 1:])
-               + np.count_nonzero(free[:, :-1] & inv[:, 1:]))
-
-
-def pattern_indicators(run):
-    """The measured indicators :func:`classify_pattern` uses, read from a
-    :class:`pnm_petsc.post.reader.RunFile`.
-
-    Returns a dict: ``S_p``, ``S_end``, ``percolated``, ``Ca``, ``Mo`` (summary),
-    ``trapped_fraction`` (trapped pores / invaded pores, final snapshot) and
-    ``active_fraction`` (mean over the snapshots up to percolation of the number of flowing
-    menisci in the next step, ``/timeseries/n_active``, over the menisci of the snapshot;
-    ``nan`` if no snapshot has a front).
-    """
-    snaps = snapshots(run)
-    last = fields(snaps[-1], ("s", "trapped"))
-    n_inv = np.count_nonzero(last["s"] >= 1.0)
-    n_active = series(run, "n_active")
-    t_p = stat(run, "T_p") if percolated(run) else np.inf
-    fr = []
-    for snap in snaps:
-        t = float(snap.t) if snap.t is not None else float("nan")
-        step = int(snap.step) if snap.step is not None else -1
-        if step < 0 or t > t_p * (1 + 1e-12):
-            continue
-        g = fields(snap, ("s", "trapped"))
-        m = count_menisci(g["s"], g["trapped"])
-        i = step if step < len(n_active) else len(n_active) - 1
-        if m > 0 and i >= 0 and step > 0:
-            fr.append(n_active[i] / m)
-    return dict(
-        S_p=stat(run, "S_p"), S_end=stat(run, "S_end"), percolated=percolated(run),
-        Ca=stat(run, "Ca"), Mo=stat(run, "Mo"),
-        trapped_fraction=float(np.count_nonzero(last["trapped"]) / max(n_inv, 1)),
-        active_fraction=float(np.mean(fr)) if fr else float("nan"),
-    )
-
-
-def classify_pattern(run):
-    """Pattern class of a run from measured indicators (a pure function).
-
-    Parameters
-    ----------
-    run : mapping
-        ``S_p`` (saturation at percolation; ``nan`` if none), ``S_end``, ``percolated``,
-        ``Ca``, and optionally ``active_fraction`` and ``trapped_fraction`` (see
-        :func:`pattern_indicators`).
-
-    Returns
-    -------
-    str
-        One of :data:`PATTERNS`:
-
-        1. ``"compact"`` (stable displacement) if the saturation at percolation (at the end
-           if the run did not percolate) exceeds :data:`S_COMPACT` = 0.5;
-        2. otherwise ``"capillary fingering"`` if the invasion advanced essentially one
-           meniscus at a time: ``active_fraction`` < :data:`ACTIVE_CAPILLARY` = 0.2 (if it
-           is not available: ``Ca`` < :data:`CA_CAPILLARY` = 1e-4 or
-           ``trapped_fraction`` >= :data:`TRAPPED_CAPILLARY` = 0.1);
-        3. otherwise ``"viscous fingering"``.
-    """
-    def num(key, default=float("nan")):
-        v = run.get(key, default)
-        try:
-            return float(v)
-        except (TypeError, ValueError):
-            return default
-
-    s = num("S_p")
-    if not (run.get("percolated", True) and math.isfinite(s)):
-        s = num("S_end")
-    if math.isfinite(s) and s > S_COMPACT:
-        return "compact"
-    act = num("active_fraction")
-    if math.isfinite(act):
-        return "capillary fingering" if act < ACTIVE_CAPILLARY else "viscous fingering"
-    ca, trapped = num("Ca"), num("trapped_fraction", 0.0)
-    if (math.isfinite(ca) and ca < CA_CAPILLARY) or trapped >= TRAPPED_CAPILLARY:
-        return "capillary fingering"
-    return "viscous fingering"
-
-
 # ------------------------------------------------------------------ units and numbers
 def length_unit(value):
     """``(scale, name)`` to show lengths of magnitude ``value`` (m): um, mm or m."""
@@ -281,15 +181,6 @@ def length_unit(value):
 def pressure_unit(value):
     """``(scale, name)`` for pressures of magnitude ``value`` (Pa)."""
     return (1e-3, "kPa") if abs(value) >= 1e4 else (1.0, "Pa")
-
-
-def nice_floor(x):
-    """The largest of 1, 2, 5 x 10^k not above ``x`` (``x > 0``)."""
-    e = math.floor(math.log10(x))
-    for m in (5, 2, 1):
-        if m * 10.0**e <= x * (1 + 1e-12):
-            return m * 10.0**e
-    return 10.0**e
 
 
 def fmt_num(v, digits=3):

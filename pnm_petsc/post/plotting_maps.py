@@ -3,7 +3,9 @@ field, and the pattern movie (matplotlib, Agg backend).
 """
 
 import math
+import os
 import shutil
+import sys
 
 import numpy as np
 
@@ -28,11 +30,25 @@ S_COLOURS = ("#ffffff", "#c6dbef", "#6baed6", "#2171b5", "#08306b")
 MAGNIFY_TARGET = 0.3
 
 
-def use_agg():
-    """Select the headless backend (inside functions only) and return pyplot."""
+def use_agg(force=False):
+    """pyplot, on the headless Agg backend unless the caller has chosen a backend.
+
+    The caller has chosen one when pyplot is imported already, ``MPLBACKEND`` is set, or
+    this runs in a Jupyter kernel: a notebook's inline backend must stay (switching the
+    backend would also close every open figure). Called inside functions only, so that
+    importing the figure modules imports no matplotlib.
+
+    Parameters
+    ----------
+    force : bool
+        Select Agg whatever was chosen (the command-line tools, which only write files).
+    """
     import matplotlib
 
-    matplotlib.use("Agg")
+    chosen = ("matplotlib.pyplot" in sys.modules or "MPLBACKEND" in os.environ
+              or "ipykernel" in sys.modules)
+    if force or not chosen:
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

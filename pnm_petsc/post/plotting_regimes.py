@@ -10,12 +10,10 @@ import math
 
 import numpy as np
 
+from .patterns import PATTERNS, classify_pattern, pattern_indicators
 from .plotting_io import (
-    PATTERNS,
-    classify_pattern,
     fmt_num,
     length_unit,
-    pattern_indicators,
     run_name,
     stat,
 )

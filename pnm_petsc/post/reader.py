@@ -10,6 +10,13 @@ Everything is read lazily: opening a run file reads its ``/config`` attributes o
 check that it is a run file), snapshots list their attributes only, and each dataset is
 read on first access, then kept. Arrays are in the run file's global ``[i, j]`` order
 (``i`` along x), whatever the number of ranks that wrote it (README "The run file").
+
+Old and new layouts read alike: contiguous float64 snapshots (files written before
+compression) and chunked, compressed float32 ones (``snapshot_precision = "float32"``,
+the default since). Floating-point arrays are returned as float64 whatever their stored
+precision (a float32 value widens exactly), so code reading them sees one dtype; the
+stored one is ``group.dtype(name)`` (``snap.dtype("p")``), and :meth:`RunFile.storage`
+describes the layout.
 """
 
 import math
@@ -17,6 +24,8 @@ import os
 from collections.abc import Mapping
 
 import numpy as np
+
+from ..model.physics import radius_from_contraction
 
 __all__ = ["RunFile", "RunFileError", "Snapshot", "LazyGroup", "reference_node_xy"]
 
@@ -55,12 +64,29 @@ def _attrs(obj):
     return {k: _py(v) for k, v in obj.attrs.items()}
 
 
+def _filters(ds):
+    """A dataset's filters as text: ``"gzip 1 + shuffle"``, ``"none"``."""
+    if ds.compression is None:
+        return "none"
+    level = f" {ds.compression_opts}" if ds.compression_opts is not None else ""
+    return f"{ds.compression}{level}" + (" + shuffle" if ds.shuffle else "")
+
+
+def _read(ds):
+    """A whole dataset as numpy; floating point widened to float64 (exact)."""
+    value = ds[()]
+    if isinstance(value, np.ndarray) and value.dtype.kind == "f" and value.dtype.itemsize < 8:
+        value = value.astype(np.float64)
+    return value
+
+
 class LazyGroup(Mapping):
     """Read-only mapping ``name -> numpy array`` over the datasets of one HDF5 group.
 
     Names are listed without reading anything; each dataset is read on first access and
     cached. Items are also attributes (``net.r0_x`` is ``net["r0_x"]``). A group missing from
-    the file (an incomplete run) gives an empty mapping.
+    the file (an incomplete run) gives an empty mapping. Floating-point datasets stored in
+    float32 are returned as float64 (:meth:`dtype` gives the stored dtype).
     """
 
     def __init__(self, run, path):
@@ -95,14 +121,22 @@ class LazyGroup(Mapping):
             if name not in self.keys():
                 raise KeyError(f"{self._path}/{name} is not in {self._run.path!r} "
                                f"(it has: {', '.join(self.keys()) or 'nothing'})")
-            self._cache[name] = self._run.h5[f"{self._path}/{name}"][()]
+            self._cache[name] = _read(self._run.h5[f"{self._path}/{name}"])
         return self._cache[name]
+
+    def _dataset(self, name):
+        if name not in self.keys():
+            raise KeyError(f"{self._path}/{name} is not in {self._run.path!r}")
+        return self._run.h5[f"{self._path}/{name}"]
 
     def shape(self, name):
         """Shape of dataset ``name`` (nothing is read)."""
-        if name not in self.keys():
-            raise KeyError(f"{self._path}/{name} is not in {self._run.path!r}")
-        return self._run.h5[f"{self._path}/{name}"].shape
+        return self._dataset(name).shape
+
+    def dtype(self, name):
+        """The dtype dataset ``name`` is stored in (float32 or float64 for snapshot fields
+        since ``snapshot_precision``; items are returned as float64 either way)."""
+        return self._dataset(name).dtype
 
     def __getattr__(self, name):
         if name.startswith("_"):
@@ -121,7 +155,8 @@ class Snapshot:
     file lists its snapshots, fields read on access (``snap["s"]``, ``snap.fields()``).
 
     Fields: ``s p trapped (Nx, Ny)``, ``u (Nx+1, Ny+1, 2)``, ``r_x open_x (Nx, Ny+1)``,
-    ``r_y open_y (Nx+1, Ny)``.
+    ``r_y open_y (Nx+1, Ny)``; ``s p u r_x r_y`` as float64 whether stored in float32 or
+    float64 (:meth:`dtype`), the flags as int8.
     """
 
     def __init__(self, run, index, name, attrs):
@@ -132,25 +167,59 @@ class Snapshot:
         self.step = attrs.get("step")
         self.label = attrs.get("label")
         self._fields = LazyGroup(run, f"snapshots/{name}")
+        self._derived = {}
 
     @property
     def path(self):
         """HDF5 path of this snapshot's group in the run file."""
         return f"/snapshots/{self.name}"
 
+    @property
+    def derived(self):
+        """Fields the file does not store but :meth:`__getitem__` derives: ``("r_x",
+        "r_y")`` in float32 snapshots (the radii follow from ``u`` and ``r0``), else ()."""
+        return tuple(str(self.attrs.get("derived", "") or "").split())
+
     def keys(self):
         """Names of the fields (nothing is read)."""
-        return self._fields.keys()
+        return self._fields.keys() + [k for k in self.derived if k not in self._fields]
 
     def __getitem__(self, name):
+        if name in self.derived and name not in self._fields:
+            if name not in self._derived:
+                self._derived[name] = self._radius(name[-1])
+            return self._derived[name]
         return self._fields[name]
 
     def __contains__(self, name):
-        return name in self._fields
+        return name in self.keys()
 
     def fields(self):
         """Every field of the snapshot, ``name -> array`` (reads those not read yet)."""
-        return {k: self._fields[k] for k in self._fields.keys()}
+        return {k: self[k] for k in self.keys()}
+
+    def dtype(self, name):
+        """The stored dtype of field ``name`` (float32 or float64 for ``s p u r_x r_y``,
+        int8 for flags; a derived radius: that of ``u``); :meth:`__getitem__` returns
+        floating fields as float64."""
+        if name in self.derived and name not in self._fields:
+            return self._fields.dtype("u")
+        return self._fields.dtype(name)
+
+    def _radius(self, axis):
+        """Throat radii of the x- or y-edges from ``u`` and ``r0``, as the solver has them:
+        the springs' contractions (outer nodes fixed at exactly 0) through MODEL.md's Eq. 6.
+        """
+        cfg = self.run.config
+        a, h0 = float(cfg["a"]), float(cfg["h0"])
+        u = np.array(self["u"], dtype=np.float64)
+        u[[0, -1], :, :] = 0.0
+        u[:, [0, -1], :] = 0.0
+        if axis == "x":
+            h = h0 - (u[1:, :, 0] - u[:-1, :, 0])
+        else:
+            h = h0 - (u[:, 1:, 1] - u[:, :-1, 1])
+        return radius_from_contraction(self.run.network[f"r0_{axis}"], h, h0, a)
 
     def node_xy(self, a=None):
         """Deformed node coordinates ``(Nx+1, Ny+1, 2)``: reference ``(2a i, 2a j)`` plus ``u``.
@@ -329,8 +398,43 @@ class RunFile:
         """``/pores/t_invaded (Nx, Ny)`` (``inf``: never; 0: inlet); None if absent."""
         def read():
             f = self.h5
-            return f["pores/t_invaded"][()] if "pores/t_invaded" in f else None
+            return _read(f["pores/t_invaded"]) if "pores/t_invaded" in f else None
         return self._cached("t_invaded", read)
+
+    def storage(self):
+        """How the snapshots are stored: a dict (nothing is read but metadata).
+
+        Keys: ``precision`` (dtype name of the floating-point snapshot fields, ``"mixed"``
+        if they differ, e.g. after a restart of an older file; None without snapshots),
+        ``compression`` (``"gzip 1 + shuffle"``, ``"none"`` for the contiguous layout of
+        older files, ``"mixed"``), ``chunks`` (of the first snapshot's ``p``, None if
+        contiguous), ``snapshot_bytes`` (mean bytes a snapshot takes on disk) and
+        ``file_bytes``.
+        """
+        import h5py
+
+        precisions, filters, sizes, chunks = set(), set(), [], None
+        for snap in self.snapshots:
+            g = self.h5[snap.path]
+            total = 0
+            for k in g:
+                ds = g[k]
+                if not isinstance(ds, h5py.Dataset):
+                    continue
+                total += ds.id.get_storage_size()
+                if ds.dtype.kind == "f":
+                    precisions.add(ds.dtype.name)
+                    filters.add(_filters(ds))
+                    if chunks is None and k == "p":
+                        chunks = ds.chunks
+            sizes.append(total)
+
+        def one(values, none):
+            return none if not values else values.pop() if len(values) == 1 else "mixed"
+
+        return dict(precision=one(precisions, None), compression=one(filters, None),
+                    chunks=chunks, snapshot_bytes=int(np.mean(sizes)) if sizes else 0,
+                    file_bytes=os.path.getsize(self.path))
 
     # ------------------------------------------------------------------ snapshots
     @property

@@ -10,6 +10,12 @@ With an MPI-enabled h5py (Debian's ``python3-h5py-mpi`` under ``mpiexec``) every
 writes its own DMDA block of each field collectively; otherwise rank 0 writes fields
 gathered at write time. Both give the same file (``PNM_PETSC_H5_PARALLEL=0`` forces the
 gathered path). Layout (all arrays in global ``[i, j]`` order): see README, "The run file".
+
+Every lattice field is chunked and compressed (shuffle + gzip, lossless; see
+:mod:`pnm_petsc.solver.fieldio`). Snapshot fields ``s p u r_x r_y`` are stored in the
+run's ``snapshot_precision`` (float32 by default: bench/RESULTS.md, "Run file size and
+write time"); flags are int8; the network, ``/pores/t_invaded`` and the checkpoint stay
+float64, so a restart continues from exactly the state it saved.
 """
 
 import os
@@ -62,15 +68,24 @@ class RunWriter:
         Attributes for ``/provenance``.
     resume_from : str, optional
         Checkpointed run file to continue: its snapshots are kept, its results replaced.
+    compress : bool
+        Chunked, compressed datasets (the default); False writes the contiguous,
+        uncompressed layout of older run files (with ``snapshot_precision = "float64"``,
+        their exact layout: for tests and benchmarks).
+    level, chunk : optional
+        Deflate level and chunk extent (:func:`pnm_petsc.solver.fieldio.dataset_options`;
+        benchmarks).
     """
 
-    def __init__(self, path, sim, provenance=None, resume_from=None):
+    def __init__(self, path, sim, provenance=None, resume_from=None, *, compress=True,
+                 level=None, chunk=None):
         self.path, self.partial = path, path + ".partial"
         self.ckpt_tmp = path + ".ckpt"
         self.mpi = sim.lat.mpi
         self.rank = self.mpi.rank
         self.parallel = h5py_parallel(self.mpi)
-        self.io = FieldIO(sim.lat, self.parallel)
+        self.io = FieldIO(sim.lat, self.parallel, compress=compress, level=level, chunk=chunk)
+        self.snapshot_dtype = np.dtype(sim.cfg.snapshot_precision)
         self.provenance = dict(provenance or {})
         self.h5 = None
         self.seconds = 0.0
@@ -157,13 +172,20 @@ class RunWriter:
         self._group(name)
         self._attrs(name, dict(t=sim.t, PV=sim.pv, step=sim.step, label=label))
         pores, nodes = sim.fields()
-        io = self.io
-        io.write(self.h5, name, "s", "pore", pores["s"])
-        io.write(self.h5, name, "p", "pore", pores["p"])
+        io, real = self.io, self.snapshot_dtype
+        io.write(self.h5, name, "s", "pore", pores["s"], real)
+        io.write(self.h5, name, "p", "pore", pores["p"], real)
         io.write(self.h5, name, "trapped", "pore", pores["trapped"], np.int8)
-        io.write(self.h5, name, "u", "node", nodes["u"])
-        io.write(self.h5, name, "r_x", "xedge", nodes["r"])
-        io.write(self.h5, name, "r_y", "yedge", nodes["r"])
+        io.write(self.h5, name, "u", "node", nodes["u"], real)
+        if real.itemsize < 8:
+            # float32 snapshots store no radii: they follow from u and r0 by MODEL.md's
+            # Eq. 6 (RunFile derives them on reading, more precisely than float32 would
+            # hold them), and a third of a float32 snapshot would be incompressible r0
+            # disorder stored again. float64 snapshots keep r_x r_y, bit for bit.
+            self._attrs(name, dict(derived="r_x r_y"))
+        else:
+            io.write(self.h5, name, "r_x", "xedge", nodes["r"], real)
+            io.write(self.h5, name, "r_y", "yedge", nodes["r"], real)
         io.write(self.h5, name, "open_x", "xedge", nodes["open"], np.int8)
         io.write(self.h5, name, "open_y", "yedge", nodes["open"], np.int8)
         self._flush()

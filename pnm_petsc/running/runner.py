@@ -4,6 +4,7 @@ Shared by ``python -m pnm_petsc run`` (on ``COMM_WORLD``) and the study farm (on
 sub-communicator per group). Needs PETSc initialised by the caller.
 """
 
+import os
 import sys
 from dataclasses import dataclass, field
 
@@ -22,10 +23,12 @@ class Outcome:
     status: int
     summary: dict = field(default_factory=dict)
     error: str = ""
+    #: The exception that ended a failed or checkpointed run (the Python API re-raises it).
+    exception: BaseException | None = None
 
 
 def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=True,
-            signals=None):
+            signals=None, progress=None):
     """Run ``cfg`` on ``comm`` writing ``out`` (collective); returns an :class:`Outcome`.
 
     Parameters
@@ -45,10 +48,14 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
         Print the banner and the summary table (on the communicator's rank 0).
     signals : RunControl, optional
         A control whose signal flag is shared (the farm installs one handler for all runs).
+    progress : callable, optional
+        ``progress(sim)`` after every step, instead of the progress lines.
     """
     mpi = comm.tompi4py()
     root = mpi.rank == 0
-    sim = Simulation(cfg, comm, progress=Progress(progress_every if verbose else 0, root))
+    if progress is None:
+        progress = Progress(progress_every if verbose else 0, root)
+    sim = Simulation(cfg, comm, progress=progress)
     try:
         if restart:
             sim.restore(restart)
@@ -71,9 +78,9 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
         except Interrupted as exc:
             writer.abandon(remove=True)
             if root and verbose:
-                print(f"{exc}\nresume with: mpiexec -n {mpi.size} python -m pnm_petsc "
-                      f"--restart {out}", file=sys.stderr, flush=True)
-            return Outcome(EXIT_CHECKPOINTED, sim.summary(), str(exc))
+                print(f"{exc}\nresume with: {resume_command(out, mpi.size)}",
+                      file=sys.stderr, flush=True)
+            return Outcome(EXIT_CHECKPOINTED, sim.summary(), str(exc), exc)
         except PnmError as exc:
             # Raised on every rank together (the solvers' decisions are collective).
             summary = sim.summary()
@@ -82,7 +89,7 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
             if root and verbose:
                 print(f"error at step {sim.step}, t = {sim.t:.6g} s: {exc}\n"
                       f"(the run file {out} records the steps done)", file=sys.stderr)
-            return Outcome(EXIT_RUN_FAILED, summary, error)
+            return Outcome(EXIT_RUN_FAILED, summary, error, exc)
         finally:
             control.uninstall()
         writer.finish(sim, summary)
@@ -110,3 +117,24 @@ def write_xdmf_quietly(out, verbose=True):
     except (OSError, ValueError, KeyError) as exc:
         print(f"warning: no XDMF file written for {out}: {exc} (retry with "
               f"'python -m pnm_petsc xdmf {out}')", file=sys.stderr)
+
+
+def resume_command(out, ranks, environ=None):
+    """How to continue a checkpointed run, for the launcher it ran under.
+
+    Parameters
+    ----------
+    out : str
+        The run file.
+    ranks : int
+        Ranks of the run.
+    environ : mapping, optional
+        The environment (default ``os.environ``); ``SLURM_JOB_ID`` means a SLURM job.
+    """
+    environ = os.environ if environ is None else environ
+    if environ.get("SLURM_JOB_ID"):
+        return (f"srun -n {ranks} python -m pnm_petsc --restart {out} (in a SLURM "
+                "allocation; runs/cluster/slurm-run.sh requeues itself, or by hand: "
+                "sbatch [the same options] runs/cluster/slurm-run.sh 1)")
+    return f"mpiexec -n {ranks} python -m pnm_petsc --restart {out}"
+

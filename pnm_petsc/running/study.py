@@ -4,9 +4,9 @@ A study file names a base case, overrides for every run (``[set]``), a grid of s
 (``[grid]``, the Cartesian product of their lists) and a number of realizations; each run's
 seed derives from ``study_seed``, the grid point and the realization. The farm splits
 ``COMM_WORLD`` into groups of ``--ranks-per-run`` ranks; group leaders take the next run
-from a shared counter (one-sided fetch-and-add on world rank 0, longest runs first), so
-groups never wait for each other. Rerunning the same command skips complete runs and
-continues checkpointed ones.
+from a shared counter (one-sided fetch-and-add on world rank 0, longest runs first:
+:class:`~pnm_petsc.running.farm.TaskFarm`), so groups never wait for each other.
+Rerunning the same command skips complete runs and continues checkpointed ones.
 """
 
 import argparse
@@ -171,13 +171,16 @@ def _file_status(path):
 
 
 # ---------------------------------------------------------------------------- the farm
+_DONE, _FAILED = 1, 2  # slots of the farm's counter (slot 0 hands out the runs)
+
+
 def farm(study, out_dir, ranks_per_run, write_index_files=True):
     """Run every pending run of ``study`` over ``COMM_WORLD``; returns the exit status."""
-    import numpy as np
     from mpi4py import MPI
     from petsc4py import PETSc
 
     from .control import RunControl
+    from .farm import TaskFarm
     from .runner import execute
 
     world = MPI.COMM_WORLD
@@ -186,69 +189,53 @@ def farm(study, out_dir, ranks_per_run, write_index_files=True):
             print(f"error: --ranks-per-run {ranks_per_run} does not divide the {world.size} "
                   "ranks", file=sys.stderr)
         return 2
-    group = world.Split(world.rank // ranks_per_run, world.rank)
-    leader = group.rank == 0
-    n_groups = world.size // ranks_per_run
     run_dir = os.path.join(out_dir, "runs")
     if world.rank == 0:
         os.makedirs(run_dir, exist_ok=True)
     world.Barrier()
 
-    order = sorted(study.runs, key=lambda r: -r.cost)
-    # Shared counters on world rank 0: next run to take, runs done, runs failed.
-    counter = MPI.Win.Allocate(24 if world.rank == 0 else 0, 8, comm=world)
-    if world.rank == 0:
-        np.frombuffer(counter.tomemory(), dtype=np.int64)[:] = 0
-    world.Barrier()
-
-    def bump(slot, by=1):
-        val = np.zeros(1, dtype=np.int64)
-        counter.Lock(0)
-        counter.Fetch_and_op(np.array([by], dtype=np.int64), val, 0, slot, MPI.SUM)
-        counter.Unlock(0)
-        return int(val[0]) + by
-
-    signals = RunControl(None, 0, group).install()
     results, t0, interrupted = {}, time.perf_counter(), False
-    comm = PETSc.Comm(group)
-    total = len(order)
-    while True:
-        k = group.bcast(bump(0) - 1 if leader else None)
-        if k >= len(order) or interrupted:
-            break
-        run = order[k]
-        path = os.path.join(run_dir, f"{run.run_id}.h5")
-        status = _file_status(path) if leader else None
-        status = group.bcast(status)
-        if status in ("complete", "failed"):
-            results[run.index] = _summary_row(path)
+    total = len(study.runs)
+    # Counters on world rank 0 besides the next run (slot 0): runs done, runs failed.
+    with TaskFarm(world, study.runs, ranks_per_run, slots=3) as tasks:
+        group, leader, counter = tasks.group, tasks.leader, tasks.counter
+        signals = RunControl(None, 0, group).install()
+        comm = PETSc.Comm(group)
+        for _, run in tasks:
+            path = os.path.join(run_dir, f"{run.run_id}.h5")
+            status = _file_status(path) if leader else None
+            status = group.bcast(status)
+            if status in ("complete", "failed"):
+                results[run.index] = _summary_row(path)
+                if leader:
+                    counter.add(_DONE)
+                    if status == "failed":
+                        counter.add(_FAILED)
+                continue
+            restart = path if status == "checkpoint" else None
+            try:
+                outcome = execute(run.cfg, path, comm, restart=restart, verbose=False,
+                                  progress_every=0, argv=sys.argv[1:], signals=signals)
+            except Exception as exc:  # noqa: BLE001 - isolate what can be isolated
+                if group.size > 1:
+                    raise  # the group's other ranks may wait in a collective: abort all
+                # A one-rank group has no partner left waiting: record the failure, go on.
+                outcome = _record_crash(path, run, exc)
+            interrupted = outcome.status == EXIT_CHECKPOINTED
             if leader:
-                bump(1)
-                if status == "failed":
-                    bump(2)
-            continue
-        restart = path if status == "checkpoint" else None
-        try:
-            outcome = execute(run.cfg, path, comm, restart=restart, verbose=False,
-                              progress_every=0, argv=sys.argv[1:], signals=signals)
-        except Exception as exc:  # noqa: BLE001 - isolate what can be isolated
-            if group.size > 1:
-                raise  # the group's other ranks may wait in a collective: abort all
-            # A one-rank group has no partner left waiting: record the failure, go on.
-            outcome = _record_crash(path, run, exc)
-        interrupted = outcome.status == EXIT_CHECKPOINTED
-        if leader:
-            results[run.index] = _summary_row(path)
-            failed = outcome.status == EXIT_RUN_FAILED
-            done = bump(1) if not interrupted else len(results)
-            n_failed = bump(2, 1 if failed else 0)
-            elapsed = time.perf_counter() - t0
-            eta = elapsed / max(done, 1) * (total - done)
-            what = f"failed: {outcome.error}" if failed else _word(outcome.status)
-            print(f"[group {world.rank // ranks_per_run}] {run.run_id} {what}; {done}/{total} "
-                  f"done, {n_failed} failed, about {eta:.0f} s left", flush=True)
-    signals.uninstall()
-    counter.Free()
+                results[run.index] = _summary_row(path)
+                failed = outcome.status == EXIT_RUN_FAILED
+                done = counter.add(_DONE) if not interrupted else len(results)
+                n_failed = counter.add(_FAILED, 1 if failed else 0)
+                elapsed = time.perf_counter() - t0
+                eta = elapsed / max(done, 1) * (total - done)
+                what = f"failed: {outcome.error}" if failed else _word(outcome.status)
+                print(f"[group {tasks.index}] {run.run_id} {what}; {done}/{total} done, "
+                      f"{n_failed} failed, about {eta:.0f} s left", flush=True)
+            if interrupted:
+                break  # signalled: this group's run is checkpointed, take no other
+        signals.uninstall()
+        n_groups = tasks.n_groups
     gathered = world.gather(results if leader else {}, root=0)
     interrupted = world.allreduce(interrupted, op=MPI.LOR)
     code = 0
@@ -268,7 +255,6 @@ def farm(study, out_dir, ranks_per_run, write_index_files=True):
         code = EXIT_CHECKPOINTED if interrupted else (EXIT_RUN_FAILED if failed else EXIT_OK)
         if write_index_files and done:
             _aggregate(out_dir)
-    group.Free()
     return world.bcast(code)
 
 

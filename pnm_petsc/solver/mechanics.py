@@ -6,14 +6,18 @@ from petsc4py import PETSc
 
 from ..model.errors import ConvergenceError, PhysicsError
 from ..model.physics import (
-    hertz_force,
     hertz_force_stiffness,
-    hertz_stiffness,
+    mindlin_force,
     radius_from_contraction,
+    skeletal_force,
 )
 from .assembly import StencilMatrix
 from .lattice import grid_view
 from .solver_defaults import DIRECT_MAX_PORES, with_defaults
+
+#: Extra GMRES iterations (over the count right after a rebuild) that the lagged factor of
+#: the Mindlin solid may cost before it is rebuilt at the next Jacobian.
+PC_LAG_BUDGET = 20
 
 
 class MechanicsProblem:
@@ -21,14 +25,24 @@ class MechanicsProblem:
 
     Unknowns are ``u = (ux, uy)`` on the node DMDA. Outer nodes are fixed: their residual is
     ``K0 u`` (scaled like the interior rows) and their columns are eliminated, so the
-    Jacobian stays symmetric positive definite.
+    Jacobian of the axial model stays symmetric positive definite.
+
+    With ``cfg.contact == "mindlin"`` every closed contact also carries a tangential force
+    ``T(h, delta)`` on the relative displacement ``delta`` across its axis (MODEL.md section
+    6; README model note 12): Mindlin's no-slip stiffness ``K_t = 8 G* a_c`` at small
+    ``delta``, partial slip up to Coulomb's ``mu_f F_n`` (:func:`mindlin_force`), a
+    function of the current contraction and no energy term on the normal force. That
+    residual is not a gradient, so its (exact) Jacobian is not symmetric: it couples ``ux``
+    and ``uy`` of a node and its four axial neighbours (8 entries a row) and is solved
+    with GMRES.
 
     Parameters
     ----------
     lattice : Lattice
         The distributed lattice.
     cfg : Config
-        Resolved configuration (``a``, ``D``, ``h0``, ``E_star``, ``k_stab``).
+        Resolved configuration (``a``, ``D``, ``h0``, ``E_star``, ``k_stab``; ``contact``,
+        ``nu`` and ``mu_f`` if present: a config without ``contact`` is the axial model).
     """
 
     def __init__(self, lattice, cfg):
@@ -39,11 +53,13 @@ class MechanicsProblem:
         self._F = da.createGlobalVec()
         self._trial = da.createGlobalVec()
         self._uloc = da.createLocalVec()
-        self.K0 = float(hertz_stiffness(cfg.h0, cfg.E_star, cfg.a))
-        self.F0 = float(hertz_force(cfg.h0, cfg.E_star, cfg.a))
+        self.K0 = float(hertz_force_stiffness(cfg.h0, cfg.E_star, cfg.a)[1])
+        # The force every contact carries at h0: the scale of the force tolerances.
+        self.F0 = float(skeletal_force(cfg.E_star, cfg.a, cfg.h0))
         self.force = np.zeros((2, lattice.nnx, lattice.nny))
-        self._cache_u = self._cache = None
-        self._jac_vals = np.zeros((2, 3, lattice.nnx, lattice.nny))
+        self._cache_u = self._cache = self._shear = None
+        self.mindlin = getattr(cfg, "contact", "normal") == "mindlin"
+        self._jac_vals = np.zeros((2, 8 if self.mindlin else 3, lattice.nnx, lattice.nny))
 
         Nx, Ny = lattice.Nx, lattice.Ny
         I, J = lattice.NI, lattice.NJ
@@ -60,52 +76,105 @@ class MechanicsProblem:
         gj = J - J[0, 0] + oy if J.size else J
         node = gi + gnx * gj
         rows, cols = [], []
-        for d, (di, dj) in ((0, (1, 0)), (1, (0, 1))):
-            lo = (gi - di) + gnx * (gj - dj)
-            hi = (gi + di) + gnx * (gj + dj)
+
+        def column(si, sj, dof):
             # A fixed neighbour's column is eliminated (-1 drops the entry).
-            lo_fixed = (I - di <= 0) | (J - dj <= 0) | (I - di >= Nx) | (J - dj >= Ny)
-            hi_fixed = (I + di >= Nx) | (J + dj >= Ny) | (I + di <= 0) | (J + dj <= 0)
-            c = np.stack([2 * node + d, np.where(lo_fixed, -1, 2 * lo + d),
-                          np.where(hi_fixed, -1, 2 * hi + d)])
+            fixed = (I + si <= 0) | (J + sj <= 0) | (I + si >= Nx) | (J + sj >= Ny)
+            return np.where(fixed, -1, 2 * ((gi + si) + gnx * (gj + sj)) + dof)
+
+        for d, (di, dj) in ((0, (1, 0)), (1, (0, 1))):
+            # centre, then the two axis neighbours (axial springs)
+            c = [2 * node + d, column(-di, -dj, d), column(di, dj, d)]
+            if self.mindlin:
+                # the two neighbours across the axis (tangential springs on this dof), then
+                # the other dof of the node and of those two (the dT/dh terms)
+                o = 1 - d
+                c += [column(-dj, -di, d), column(dj, di, d), 2 * node + o,
+                      column(-dj, -di, o), column(dj, di, o)]
+            c = np.stack(c)
             c[1:, self.fixed] = -1
             rows.append((2 * node + d).ravel(order="F"))
-            cols.append(c.reshape(3, -1, order="F").T)
+            cols.append(c.reshape(len(c), -1, order="F").T)
         n_own = 2 * lattice.nnx * lattice.nny
-
         # Axial springs couple a dof only to the same dof of its two axis neighbours: 3 entries
-        # a row (da.createMatrix would store 10, mostly zeros, and factor them all).
+        # a row (da.createMatrix would store 10, mostly zeros, and factor them all); the
+        # Mindlin contacts add 5 (off-rank at most 7 of them, on a one-node-wide block).
+        nnz = (8, 7) if self.mindlin else (3, 2)
+
         def make_parallel():
-            J = PETSc.Mat().createAIJ(size=((n_own, None), (n_own, None)), nnz=(3, 2),
+            J = PETSc.Mat().createAIJ(size=((n_own, None), (n_own, None)), nnz=nnz,
                                       bsize=2, comm=lattice.comm)
             J.setLGMap(da.getLGMap(), da.getLGMap())
             return J
 
-        self._stencil = StencilMatrix(np.concatenate(rows)[:, None], np.concatenate(cols),
-                                      lattice.comm, make_parallel, block_size=2)
+        rows, cols = np.concatenate(rows)[:, None], np.concatenate(cols)
+        self._stencil = StencilMatrix(rows, cols, lattice.comm, make_parallel, block_size=2)
         self.J = self._stencil.mat
         self.J.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
-        self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        self.J.setOption(PETSc.Mat.Option.SYMMETRIC, not self.mindlin)
+        self.P = self.J
+        if self.mindlin:
+            # The preconditioner is built from the symmetric part without the shear-normal
+            # terms: normal and tangential springs only, so ux and uy decouple into two
+            # 5-point operators (SPD): a Cholesky factor of those, lagged, is what GMRES
+            # uses (README "How it works", mechanics).
+            nnz = (5, 4)  # read by make_parallel when P is made
+            self._pstencil = StencilMatrix(rows, cols[:, :5], lattice.comm, make_parallel,
+                                           block_size=2)
+            self.P = self._pstencil.mat
+            self.P.setOption(PETSc.Mat.Option.SYMMETRIC, True)
 
         self.snes = PETSc.SNES().create(comm=lattice.comm)
         self.snes.setOptionsPrefix("mech_")
         self.snes.setType(PETSc.SNES.Type.NEWTONLS)
         self.snes.setFunction(self._residual, self._F)
-        self.snes.setJacobian(self._jacobian, self.J, self.J)
+        self.snes.setJacobian(self._jacobian, self.J, self.P)
         # Force balance to well below what changes a radius by couple_rtol.
         self.snes.setTolerances(rtol=1e-10, atol=1e-10 * self.F0, max_it=100)
         ksp = self.snes.getKSP()
-        ksp.setType(PETSc.KSP.Type.CG)
-        # atol is a force: test the true residual, not the preconditioned one (whose units
-        # are displacements, tiny on a stiff solid: with E* = 1e12 CG "converged" at once).
-        ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+        if self.mindlin:
+            self._mindlin_solver(ksp)
+        else:
+            ksp.setType(PETSc.KSP.Type.CG)
+            # atol is a force: test the true residual, not the preconditioned one (whose
+            # units are displacements, tiny on a stiff solid: with E* = 1e12 CG "converged"
+            # at once).
+            ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
         ksp.setTolerances(rtol=1e-12, atol=1e-14 * self.F0)
-        if lattice.mpi.size > 1 and lattice.Nx * lattice.Ny <= DIRECT_MAX_PORES:
+        small = lattice.Nx * lattice.Ny <= DIRECT_MAX_PORES
+        if lattice.mpi.size > 1 and small:
             ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
-            with_defaults(self.snes, "mech_", {"redundant_pc_type": "icc"})
+            with_defaults(self.snes, "mech_", {"redundant_pc_type": "icc"} if not self.mindlin
+                          else {"redundant_pc_type": "cholesky",
+                                "redundant_pc_factor_mat_ordering_type": "nd"})
+        elif self.mindlin and small:
+            ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+            ksp.getPC().setFactorOrdering(PETSc.Mat.OrderingType.ND)
+            self.snes.setFromOptions()
         else:
             self.snes.setFromOptions()
         self.its_total = 0
+        self.linesearch_retries = 0  # solves finished with the critical-point line search
+        # Lagged preconditioner of the Mindlin solid (see _jacobian_mindlin).
+        self.pc_lag_budget = PETSc.Options("mech_").getInt("pc_lag_budget", PC_LAG_BUDGET)
+        self._need_setup, self._lin_pending, self._fresh = True, False, True
+        self._base_its, self._excess_its, self.pc_setups = 1, 0, 0
+
+    def _mindlin_solver(self, ksp):
+        """GMRES for the non-symmetric Jacobian of the Mindlin contacts.
+
+        Right preconditioning, so that GMRES monitors the true residual (a force, as for
+        CG above). The tangential springs couple the chains, so ICC is no longer exact; the
+        preconditioner is a (lagged) Cholesky factor of ``P`` (see ``__init__``): 4-6
+        iterations on case A, about 18 on E* = 25 kPa where many contacts slide. Measured
+        on case A (30 steps): LU of the Jacobian 70 s (0.4 s a factor), UMFPACK 13 s, ILU(1)
+        9.8 s, this 2.4 - 3.5 s, the axial model 1.3 s.
+        """
+        ksp.setType(PETSc.KSP.Type.GMRES)
+        # A stale factor shows as many iterations: give up early and rebuild (solve()).
+        ksp.setTolerances(max_it=200)
+        ksp.setPCSide(PETSc.PC.Side.RIGHT)
+        ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
 
     # ------------------------------------------------------------------ springs
     def _contractions(self, U):
@@ -142,11 +211,31 @@ class MechanicsProblem:
         U[:, self._gfixed] = 0.0
         return U
 
+    def _shears(self):
+        """Tangential relative displacements of the four springs of every owned node.
+
+        Across the axis, from the node to its neighbour: east ``uy(i+1,j) - uy(i,j)``, west
+        ``uy(i,j) - uy(i-1,j)``, north ``ux(i,j+1) - ux(i,j)``, south ``ux(i,j) - ux(i,j-1)``
+        (the ghosted displacements :meth:`_contractions` just put in ``self._pad``).
+        """
+        ox, oy = self._off
+        nx, ny = self.lat.nnx, self.lat.nny
+        ux, uy = self._pad[0], self._pad[1]
+        cx, cy = ox + 1, oy + 1
+        c_ux = ux[cx : cx + nx, cy : cy + ny]
+        c_uy = uy[cx : cx + nx, cy : cy + ny]
+        return np.stack([uy[cx + 1 : cx + 1 + nx, cy : cy + ny] - c_uy,
+                         c_uy - uy[cx - 1 : cx - 1 + nx, cy : cy + ny],
+                         ux[cx : cx + nx, cy + 1 : cy + 1 + ny] - c_ux,
+                         c_ux - ux[cx : cx + nx, cy - 1 : cy - 1 + ny]])
+
     def _springs_at(self, X):
         """``(H, F, K)`` of the four springs of every owned node (east, west, north, south).
 
         SNES evaluates the Jacobian where it just evaluated the residual, and the radii are
-        read at the solution: the springs are computed once per displacement.
+        read at the solution: the springs are computed once per displacement. With Mindlin
+        contacts ``self._shear`` then holds ``(T, k_t, C)`` of the same springs: tangential
+        force, ``dT/d delta`` and ``C = dT/dh`` (the shear-normal Jacobian term).
         """
         U = self._local_u(X)
         if self._cache_u is None or not np.array_equal(U, self._cache_u):
@@ -155,17 +244,34 @@ class MechanicsProblem:
                 F, K = hertz_force_stiffness(H, self.cfg.E_star, self.cfg.a)
             # nan (no spring) carries no stiffness
             self._cache_u, self._cache = U, (H, F, np.nan_to_num(K, nan=0.0))
+            if self.mindlin:
+                cfg = self.cfg
+                with np.errstate(invalid="ignore"):
+                    T = mindlin_force(H, self._shears(), cfg.E_star, cfg.a, cfg.nu, cfg.mu_f)
+                # no force on an open contact, nor on a spring that does not exist (nan)
+                self._shear = tuple(np.nan_to_num(x, nan=0.0) for x in T)
         return self._cache
 
     def _residual(self, snes, X, F):
         _, Fs, _ = self._springs_at(X)
         R = np.stack([Fs[0] - Fs[1], Fs[2] - Fs[3]]) - self.force
+        if self.mindlin:
+            T = self._shear[0]
+            # A spring's T pulls the node toward its neighbour's displacement across the
+            # axis: + on the node behind it (south / west), - on the node ahead.
+            R[0] += T[3] - T[2]
+            R[1] += T[1] - T[0]
         own = grid_view(X.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny)
         R[:, self.fixed] = self.K0 * own[:, self.fixed]
         grid_view(F.getArray(), 2, self.lat.nnx, self.lat.nny)[...] = R
 
     def _jacobian(self, snes, X, J, P):
         _, _, K = self._springs_at(X)
+        if self.mindlin:
+            self._jacobian_mindlin(K)
+            if J != P:
+                J.assemble()
+            return
         V = self._jac_vals
         lo, hi = K[1::2], K[0::2]  # west/south and east/north of the x and y rows
         # k_stab keeps a node whose two contacts on an axis are open nonsingular.
@@ -179,6 +285,50 @@ class MechanicsProblem:
         self._stencil.set_values(V.transpose(0, 3, 2, 1).reshape(-1, 3))
         if J != P:
             J.assemble()
+
+    def _jacobian_mindlin(self, K):
+        """Exact Jacobian with tangential springs, 8 entries a row (see ``__init__``).
+
+        Row of dof ``d`` of a node: centre, the two axis neighbours (normal ``K``), the two
+        neighbours across the axis (``k_t = dT/d delta``), then the other dof of the node and
+        of those two neighbours: ``dT/dh`` through the contraction of the springs across the
+        axis, which only the tangential force has (the normal force does not depend on
+        ``delta``), hence the asymmetry.
+        """
+        _, Kt, C = self._shear
+        pc = self.snes.getKSP().getPC()
+        if self._lin_pending:
+            # the linear solve after the previous Jacobian: what the lagged factor cost
+            n = self.snes.getKSP().getIterationNumber()
+            self._excess_its += max(n - self._base_its, 0)
+            if self._fresh:
+                self._base_its, self._excess_its = max(n, 1), 0
+        self._lin_pending = True
+        self._fresh = self._need_setup or self._excess_its > self.pc_lag_budget
+        self._need_setup = False
+        pc.setReusePreconditioner(not self._fresh)
+        if self._fresh:
+            self.pc_setups += 1
+        V = self._jac_vals
+        lo, hi = K[1::2], K[0::2]  # axial springs: west/south and east/north
+        # springs across the axis of the x row: south/north; of the y row: west/east
+        t_lo, t_hi = Kt[[3, 1]], Kt[[2, 0]]
+        c_lo, c_hi = C[[3, 1]], C[[2, 0]]
+        V[:, 0] = lo + hi + t_lo + t_hi + self.cfg.k_stab
+        np.negative(lo, out=V[:, 1])
+        np.negative(hi, out=V[:, 2])
+        np.negative(t_lo, out=V[:, 3])
+        np.negative(t_hi, out=V[:, 4])
+        # R_d += T_lo - T_hi with T = T(h, delta) and h = h0 - (u_o(ahead) - u_o(behind))
+        V[:, 5] = -(c_lo + c_hi)
+        V[:, 6] = c_lo
+        V[:, 7] = c_hi
+        V[:, 0, self.fixed] = self.K0
+        V[:, 1:, self.fixed] = 0.0
+        table = V.transpose(0, 3, 2, 1).reshape(-1, 8)
+        self._stencil.set_values(table)
+        if self._fresh:
+            self._pstencil.set_values(table[:, :5])
 
     # ------------------------------------------------------------------ public
     def set_pressure(self, p_frame_box):
@@ -204,16 +354,182 @@ class MechanicsProblem:
         int
             SNES iterations.
         """
+        u0 = self.u.copy() if self.mindlin else None
         self.snes.solve(None, self.u)
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
+        if (self.mindlin and reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE
+                and not self._fresh):
+            # The lagged factor no longer preconditions this Jacobian (the solid moved far
+            # since it was built): build it afresh and start again from the same point.
+            self.u.copy(u0)
+            self._need_setup = True
+            self.snes.solve(None, self.u)
+            reason = self.snes.getConvergedReason()
+            its += self.snes.getIterationNumber()
+        if reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH:
+            # Backtracking on |F| stalls where contacts sit at h ~ 0 (a Hertz stiffness
+            # ~ sqrt(h) makes the linear model poor there; on very soft solids). The
+            # critical-point line search (exact for the axial model, whose residual is the
+            # gradient of a convex energy; it also got the Mindlin solid past such stalls)
+            # goes on from where it stopped.
+            its += self._solve_with_linesearch("cp")
+            reason = self.snes.getConvergedReason()
+            self.linesearch_retries += 1
+        if u0 is not None:
+            u0.destroy()
         self.its_total += its
         if reason <= 0:
             raise ConvergenceError(
                 "mechanics SNES", reason, its,
                 f"|F| = {self.snes.getFunctionNorm():.3e}, linear its "
-                f"{self.snes.getLinearSolveIterations()}")
+                f"{self.snes.getLinearSolveIterations()}; {self._worst_residual()}")
         return its
+
+    def refresh_preconditioner(self):
+        """Build the lagged factor of the Mindlin solid afresh at the next Jacobian (the
+        simulation does so where it checkpoints, so that a restart continues exactly); a
+        no-op for the axial model, whose factor is built at every Jacobian."""
+        self._need_setup = True
+
+    def _solve_with_linesearch(self, kind):
+        """One more solve from the current displacement with line search ``kind``.
+
+        petsc4py 3.18 has no line-search object: the type goes through the options database
+        (and back to the user's or ``bt`` after).
+        """
+        opts = PETSc.Options("mech_")
+        user = opts.getString("snes_linesearch_type") if opts.hasName("snes_linesearch_type") \
+            else None
+        opts.setValue("snes_linesearch_type", kind)
+        self.snes.setFromOptions()
+        try:
+            self.snes.solve(None, self.u)
+            return self.snes.getIterationNumber()
+        finally:
+            opts.setValue("snes_linesearch_type", user or "bt")
+            self.snes.setFromOptions()
+            if user is None:
+                opts.delValue("snes_linesearch_type")
+
+    # ------------------------------------------------------------------ diagnosis
+    #: A node whose springs give it less than this fraction of K(h0) along an axis has no
+    #: solid support there (both contacts open or about to; with Mindlin contacts also no
+    #: tangential stiffness left, open or sliding): only the pore pressure places it.
+    WEAK = 1e-2
+
+    def _axis_stiffness(self, X):
+        """Contractions and the stiffness of every owned node along x and y (collective).
+
+        Returns ``(H, S)``: the four springs' contractions (see :meth:`_springs_at`) and
+        ``(2, nnx, nny)`` stiffnesses (normal springs of the axis, plus with Mindlin
+        contacts the tangential ones across it).
+        """
+        H, _, K = self._springs_at(X)
+        S = np.stack([K[0] + K[1], K[2] + K[3]])
+        if self.mindlin:
+            kt = self._shear[1]
+            S += np.stack([kt[2] + kt[3], kt[0] + kt[1]])
+        return H.copy(), S
+
+    def _describe(self, idx, H, S, what):
+        """``x/y of node (i, j)`` with the contacts of that axis (this rank's node)."""
+        d, k, l = idx
+        i, j = int(self.lat.NI[k, l]), int(self.lat.NJ[k, l])
+        hi, lo = H[2 * d, k, l] / self.cfg.h0, H[2 * d + 1, k, l] / self.cfg.h0
+        side = ("east", "west") if d == 0 else ("north", "south")
+        return (f"{what} {'xy'[d]} of node ({i}, {j}): its {side[0]} and {side[1]} contacts at "
+                f"h = {hi:.3g} and {lo:.3g} h0, stiffness along {'xy'[d]} "
+                f"{S[d, k, l] / self.K0:.2g} K(h0)")
+
+    def _first(self, text):
+        """The text of the rank that has one (collective)."""
+        return next((t for t in self.lat.mpi.allgather(text) if t), "")
+
+    def _global_argmax(self, values):
+        """``(value, index)`` of the global maximum over the free dofs; the index on the
+        lowest rank that holds it, None elsewhere (collective)."""
+        v = np.where(self.fixed[None], -np.inf, values)
+        idx = np.unravel_index(int(np.argmax(v)), v.shape) if v.size else None
+        mine = float(v[idx]) if idx is not None else -np.inf
+        best = self.lat.mpi.allreduce(mine, op=MPI.MAX)
+        rank = self.lat.mpi.allreduce(self.lat.mpi.rank if mine == best else self.lat.mpi.size,
+                                      op=MPI.MIN)
+        return best, (idx if self.lat.mpi.rank == rank else None)
+
+    def _worst_residual(self):
+        """Where the residual of the last solve is largest (collective), for messages."""
+        self.snes.computeFunction(self.u, self._F)
+        R = np.abs(grid_view(self._F.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny))
+        val, idx = self._global_argmax(R)
+        H, S = self._axis_stiffness(self.u)
+        text = ""
+        if idx is not None:
+            text = self._describe(idx, H, S, f"largest residual {val / self.F0:.3g} F(h0) on")
+            if S[idx] < self.WEAK * self.K0:
+                text += (": no contact holds it on that axis, so the pore pressure alone "
+                         "pushes it across the open gap and Newton did not carry it to the "
+                         "next contact")
+        return self._first(text)
+
+    #: A coupling loop that still changes the radii by this much (relative to rbar) after
+    #: couple_max_it iterations is not converging slowly: it oscillates.
+    OSCILLATING = 0.1
+
+    def cycle_diagnosis(self, u_prev, change=0.0):
+        """Why the coupling loop did not converge, if it cannot.
+
+        Parameters
+        ----------
+        u_prev : ndarray
+            This rank's block of the displacement before the last solve.
+        change : float
+            The last radius change (``max |dr| / rbar``).
+
+        Returns
+        -------
+        str or None
+            A sentence naming the node that moved most in the last iteration when it went
+            from one contact of an axis to the other or has no solid support there
+            (:attr:`WEAK`), or when the loop oscillates (``change`` above
+            :attr:`OSCILLATING`); None when it only converges slowly (collective: the same
+            on every rank).
+        """
+        U = grid_view(self.u.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny)
+        P = grid_view(u_prev, 2, self.lat.nnx, self.lat.nny)
+        val, idx = self._global_argmax(np.abs(U - P))
+        self._trial.setArray(u_prev)
+        H0_, S0_ = self._axis_stiffness(self._trial)
+        H1_, S1_ = self._axis_stiffness(self.u)
+        text = ""
+        if idx is not None:
+            d, k, l = idx
+            # the node left one contact of the axis for the other (one open before, the
+            # other after), or one of the two states gives it no solid support at all
+            hi0, lo0, hi1, lo1 = H0_[2 * d, k, l], H0_[2 * d + 1, k, l], H1_[2 * d, k, l], \
+                H1_[2 * d + 1, k, l]
+            flip = (hi0 <= 0 < hi1 and lo1 <= 0 < lo0) or (lo0 <= 0 < lo1 and hi1 <= 0 < hi0)
+            weak = min(S0_[idx], S1_[idx]) < self.WEAK * self.K0
+        if idx is not None and (flip or weak):
+            before = self._describe(idx, H0_, S0_, "before the last solve,")
+            after = self._describe(idx, H1_, S1_, "after it")
+            text = (f"the last iteration moved {'xy'[idx[0]]} of a node by "
+                    f"{val / self.cfg.h0:.3g} h0 ({before}; {after}): it goes from one "
+                    f"contact of that axis to the other across an open gap, pushed by the "
+                    f"pore pressure alone, and the pressure on the radii of each position "
+                    f"pushes it back toward the other, so the staggered loop (MODEL.md "
+                    f"section 7) has no fixed point it can reach (the equilibrium would "
+                    f"have it float in the gap with zero net pressure force, which no "
+                    f"spring resists)")
+        elif idx is not None and change > self.OSCILLATING:
+            before = self._describe(idx, H0_, S0_, "before the last solve,")
+            after = self._describe(idx, H1_, S1_, "after it")
+            text = (f"the radii still change by {change:.3g} rbar an iteration (largest move "
+                    f"{val / self.cfg.h0:.3g} h0, {before}; {after}): the loop oscillates "
+                    f"instead of converging, each pressure field opening the solid so far "
+                    f"that the next pressure field undoes it (a solid too soft for the "
+                    f"staggered loop of MODEL.md section 7 at this load)")
+        return self._first(text) or None
 
     def springs(self, X=None):
         """Contractions of the owned edges, ``(2, nnx, nny)`` (x-spring east, y-spring north).
@@ -297,3 +613,5 @@ class MechanicsProblem:
         """Free the PETSc objects."""
         for obj in (self.snes, self.J, self.u, self._F, self._trial, self._uloc):
             obj.destroy()
+        if self.P is not self.J:
+            self.P.destroy()

@@ -1,10 +1,11 @@
 """Pore pressures at constant injection rate (MODEL.md sections 3-5), prefix ``pressure_``.
 
-The meniscus law ``q = g max(0, dp - Pc)`` makes the problem piecewise linear. For a fixed
-set of flowing menisci the pressures are affine in ``P_inj``: ``p = P_inj phi + psi`` (one
-matrix, one preconditioner setup, two solves). The set is iterated to a fixed point at fixed
-``P_inj`` (semismooth Newton), and ``P_inj`` is then set by Newton on the piecewise-linear,
-convex ``Q(P_inj) = P_inj Q1 + Qpsi`` until ``Q = q``.
+The meniscus law ``q = g max(0, dp - Pc)`` (:func:`~pnm_petsc.model.physics.meniscus_flux`)
+makes the problem piecewise linear. For a fixed set of flowing menisci the pressures are
+affine in ``P_inj``: ``p = P_inj phi + psi`` (one matrix, one preconditioner setup, two
+solves). The set is iterated to a fixed point at fixed ``P_inj`` (semismooth Newton), and
+``P_inj`` is then set by Newton on the piecewise-linear, convex ``Q(P_inj) = P_inj Q1 + Qpsi``
+until ``Q = q``.
 """
 
 from dataclasses import dataclass
@@ -14,7 +15,14 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..model.errors import ConvergenceError, PhysicsError
-from ..model.physics import conductance, effective_viscosity, entry_pressure
+from ..model.physics import (
+    conductance,
+    effective_viscosity,
+    entry_pressure,
+    meniscus_drive,
+    meniscus_flux,
+    plain_flux,
+)
 from .assembly import StencilMatrix
 from .lattice import Lattice, grid_view
 from .solver_defaults import DIRECT_MAX_PORES, SERIAL_DIRECT_MAX_PORES, with_defaults
@@ -184,6 +192,12 @@ class PressureProblem:
         self.kc, self.kn = np.broadcast_to(kc, exists.shape), kn
         # A throat that stopped being a meniscus (both sides invaded) keeps no activity.
         self.active &= self.meniscus
+        # The pores held at P_inj (the 4 inlet pores when mu_in > 0) and the frame indices of
+        # their neighbours: the injected flow (_flow, several times a solve) needs only them.
+        ii, jj = np.nonzero(self.kc[0] == HELD_INJ)
+        self._inj = (slice(None), ii, jj)
+        self._inj_nb = (np.stack([ii, ii + 2, ii + 1, ii + 1]),
+                        np.stack([jj + 1, jj + 1, jj, jj + 2]))
         self._dirty = True
 
     def set_radii(self, r_vec):
@@ -216,6 +230,8 @@ class PressureProblem:
 
         to_inj = np.where(kn == HELD_INJ, gc, 0.0).sum(axis=0)
         rhs_phi = np.where(free, to_inj, 1.0 * (kc == HELD_INJ))
+        # A flowing meniscus carries meniscus_flux = g (dp - Pc): a plain throat (in the
+        # matrix) with the source g Pc moved to the right-hand side; a stuck one carries 0.
         flowing = self.meniscus & self.active
         sign = np.where(self.inv_c, 1.0, -1.0)
         src = np.where(flowing & free[None], sign * g * self.Pc, 0.0).sum(axis=0)
@@ -298,7 +314,7 @@ class PressureProblem:
         flips (Murty's least-index rule: it terminates for the P-matrix complementarity
         problem of a convex energy, where the all-at-once update can cycle).
         """
-        drive = drive_dp - self.Pc
+        drive = meniscus_drive(drive_dp, self.Pc)
         band = SET_BAND * self.Pc
         new = np.where(drive > band, True, np.where(drive < -band, False, self.active))
         new &= self.meniscus
@@ -352,21 +368,28 @@ class PressureProblem:
             self._solve_phi()
 
     def _flow(self):
-        """``(Q1, Qpsi)``: flow out of the pores held at ``P_inj`` for unit and zero ``P_inj``."""
-        kc = self.kc
-        cond = self.plain | self.outlet | (self.meniscus & self.active)
-        m = cond & (kc == HELD_INJ) & (self.kn != HELD_INJ)
-        n = Lattice.neighbours
-        g = np.where(m, self.g, 0.0)
-        phi_n = np.where(self.lat.has_nb, n(self.phi_f), 0.0)
-        psi_n = np.where(self.lat.has_nb, n(self.psi_f), 0.0)
+        """``(Q1, Qpsi)``: flow out of the pores held at ``P_inj`` for unit and zero ``P_inj``.
+
+        Evaluated on the throats of those pores only (``_inj``, from :meth:`set_state`).
+        """
+        sel = self._inj
+        men = self.meniscus[sel]
+        cond = self.plain[sel] | self.outlet[sel] | (men & self.active[sel])
+        m = cond & (self.kn[sel] != HELD_INJ)
+        has = self.lat.has_nb[sel]
+        g_all = self.g[sel]
+        g = np.where(m, g_all, 0.0)
+        phi_n = np.where(has, self.phi_f[self._inj_nb], 0.0)
+        psi_n = np.where(has, self.psi_f[self._inj_nb], 0.0)
         q1 = np.sum(g * (1.0 - phi_n))
-        flowing = m & self.meniscus
-        qpsi = np.sum(g * (-psi_n)) - np.sum(np.where(flowing, self.g * self.Pc, 0.0))
+        # The flowing menisci's meniscus_flux at unit and zero P_inj, as in _assemble.
+        flowing = m & men
+        qpsi = np.sum(g * (-psi_n)) - np.sum(np.where(flowing, g_all * self.Pc[sel], 0.0))
         return self.lat.mpi.allreduce(np.array([q1, qpsi])).tolist()
 
     def _seal_pressure(self):
         """Injection pressure at which the weakest meniscus of a sealed cluster gives way."""
+        # meniscus_drive(P dphi + dpsi, Pc) = 0 solved for P, meniscus by meniscus.
         dphi, dpsi = self._differences()
         ok = self.meniscus & (dphi > 0)
         crit = np.where(ok, (self.Pc - dpsi) / np.where(ok, dphi, 1.0), np.inf)
@@ -430,16 +453,16 @@ class PressureProblem:
         flowing = self.meniscus & self.active
         # Flux from the invaded side into the other, per meniscus; clipped inside the band.
         with np.errstate(invalid="ignore"):
-            qm = np.where(flowing, self.g * np.maximum(
-                np.where(self.inv_c, dp, -dp) - self.Pc, 0.0), 0.0)
+            qm = np.where(flowing, meniscus_flux(self.g, np.where(self.inv_c, dp, -dp),
+                                                 self.Pc), 0.0)
         fill = np.where(~self.inv_c[0] & (self.kc[0] != TRAPPED),
                         np.where(self.inv_c, 0.0, qm).sum(axis=0), 0.0)
         out_m = self.outlet & self.inv_c
-        outflow_local = float(np.sum(np.where(out_m, self.g * p[None], 0.0)))
+        outflow_local = float(np.sum(np.where(out_m, plain_flux(self.g, p[None]), 0.0)))
         # Mean velocity of the invading fluid: plain invaded throats and flowing menisci.
         if self.cfg.mu_in > 0:
             carry = self.plain & self.inv_c
-            qp = np.where(carry, np.abs(self.g * np.where(carry, dp, 0.0)), 0.0)
+            qp = np.where(carry, np.abs(plain_flux(self.g, np.where(carry, dp, 0.0))), 0.0)
         else:
             qp = np.zeros_like(qm)  # an inviscid cluster has no resolved internal flux
         qa = qm + qp

@@ -8,6 +8,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..model.errors import ConvergenceError, PhysicsError
+from ..model.physics import skeletal_force
 from .coupling import Anderson
 from .lattice import Lattice, grid_view, initial_radii
 from .mechanics import MechanicsProblem
@@ -105,6 +106,7 @@ class Simulation:
         self.P_inj = 0.0
         self.V_out = 0.0
         self.percolated = False
+        self.destroyed = False
         self.record = RunRecord()
         self.wall0 = time.perf_counter()
         self._wall_before = 0.0
@@ -194,6 +196,7 @@ class Simulation:
             if accel is not None and set_changed:
                 accel.reset()  # another set is another map: old differences mislead
             self.mech.set_pressure(self.lat.pore_values_ghosts(res.p, box=True))
+            u_before = self.mech.u.getArray(readonly=True).copy()  # for cycle_diagnosis
             try:
                 snes += self.mech.solve()
             except ConvergenceError:
@@ -212,6 +215,11 @@ class Simulation:
             if accel is not None and k < cfg.couple_max_it:
                 x, g_eq = self._mix(accel, x)
         self.record.couple_maxed += 1
+        # A loop that cycles on a node no spring holds would only go on from a state that is
+        # no equilibrium: stop and say why (README model note 12).
+        why = self.mech.cycle_diagnosis(u_before, change)
+        if why:
+            raise PhysicsError(f"step {self.step}: the coupling loop cannot converge: {why}")
         if mpi.rank == 0:
             hint = "" if accel else "; couple_anderson = 10 accelerates a slow loop"
             warnings.warn(f"step {self.step}: coupling loop hit couple_max_it = "
@@ -260,6 +268,21 @@ class Simulation:
         everything = everything[np.isfinite(everything)]
         return float(everything[min(k, everything.size) - 1]) if everything.size else np.inf
 
+    def _fill_dt(self, tau):
+        """End of the step: the ``fill_batch``-th fill time, or the last one within the
+        window ``(1 + fill_tol) tau_min`` of the first, whichever is later (model note 11).
+
+        Both come from global reductions, so every rank ends the step at the same time.
+        """
+        dt = self._kth_smallest(tau, self.cfg.fill_batch)
+        tol = self.cfg.fill_tol
+        if tol > 0.0 and np.isfinite(dt):
+            first = dt if self.cfg.fill_batch == 1 else self._kth_smallest(tau, 1)
+            inside = tau[tau <= first * (1.0 + tol)]
+            last = self.lat.mpi.allreduce(float(inside.max(initial=first)), op=MPI.MAX)
+            dt = max(dt, last)
+        return dt
+
     def _stop_dt(self):
         cfg = self.cfg
         if cfg.stop_kind == "pv":
@@ -273,6 +296,8 @@ class Simulation:
         cfg, lat = self.cfg, self.lat
         if self.step % PC_REFRESH_STEPS == 0:
             self.pressure.refresh_preconditioner()
+            if self.mech is not None:
+                self.mech.refresh_preconditioner()
         res, its, ksp, snes = self.couple()
         self.p = res.p
         Vp, q = cfg.Vp, cfg.q
@@ -295,7 +320,7 @@ class Simulation:
         filling = F > 0
         with np.errstate(divide="ignore"):
             tau = np.where(filling, (1.0 - self.s) * Vp / np.where(filling, F, 1.0), np.inf)
-        dt_fill = self._kth_smallest(tau, cfg.fill_batch)
+        dt_fill = self._fill_dt(tau)
         dt = min(dt_fill, cfg.dt_max, self._stop_dt())
         if not np.isfinite(dt) or dt <= 0:
             raise PhysicsError(f"step {self.step}: no time step possible (dt = {dt})")
@@ -398,10 +423,25 @@ class Simulation:
             return self._stop_dt() <= 1e-12 * max(self.t, 1e-300)
         return False
 
-    def run(self, control=None):
-        """Step until the stop condition; returns the summary dict.
+    def steps(self, control=None):
+        """The time loop, one step at a time: a generator that yields this simulation after
+        every step until the stop condition.
 
-        ``control(sim)``, if given, is called after every step (checkpoints, signals).
+        The one loop of a run: :meth:`run` drains it, the Python API
+        (:class:`pnm_petsc.api.Simulation`) hands its steps to the caller. After every step
+        ``progress(sim)``, then ``control(sim)`` (checkpoints, signals), if given, are
+        called before the yield. When the stop condition is reached the writer, if any,
+        takes the ``end`` snapshot; a caller that stops iterating earlier gets none.
+
+        Parameters
+        ----------
+        control : callable, optional
+            ``control(sim)`` after every step.
+
+        Yields
+        ------
+        Simulation
+            ``self``, after the step.
         """
         while not self.done():
             self.advance()
@@ -409,8 +449,17 @@ class Simulation:
                 self.progress(self)
             if control is not None:
                 control(self)
+            yield self
         if self.writer is not None:
             self.writer.snapshot(self, "end")
+
+    def run(self, control=None):
+        """Step until the stop condition; returns the summary dict.
+
+        ``control(sim)``, if given, is called after every step (checkpoints, signals).
+        """
+        for _ in self.steps(control):
+            pass
         return self.summary()
 
     def summary(self):
@@ -423,7 +472,7 @@ class Simulation:
         P_avg = float(np.sum(P * dt) / T) if T > 0 else 0.0
         P_std = float(np.sqrt(np.sum((P - P_avg) ** 2 * dt) / T)) if T > 0 else 0.0
         V = float(np.sum(ser["V"] * dt) / T) if T > 0 else 0.0
-        F_sk = (4.0 / 3.0) * cfg.E_star * np.sqrt(cfg.a / 2.0) * cfg.h0**1.5
+        F_sk = skeletal_force(cfg.E_star, cfg.a, cfg.h0)
         perc = rec.percolation
         nan = float("nan")
         return dict(
@@ -534,7 +583,8 @@ class Simulation:
         return pores, nodes
 
     def destroy(self):
-        """Free the PETSc objects."""
+        """Free the PETSc objects (collective); the fields of the solid are gone after."""
+        self.destroyed = True
         self.pressure.destroy()
         if self.mech is not None:
             self.mech.destroy()

@@ -20,9 +20,10 @@ from ..running.entry import collective_main, split_petsc_args
 from .report import CheckResult, write_report
 from .sizes import ESTIMATE_MIN, sizes
 
-CHECKS = ("ip", "fingering", "regimes", "publication", "lab", "conservation")
+CHECKS = ("ip", "fingering", "regimes", "publication", "lab", "conservation", "steprule")
 #: Checks whose runs share a farm; conservation comes last (it judges every run's volume).
-GROUPS = (("ip", "regimes", "lab"), ("fingering",), ("publication", "conservation"))
+GROUPS = (("ip", "regimes", "lab"), ("fingering",), ("steprule",),
+          ("publication", "conservation"))
 
 
 def parse(argv):

@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-from ..model.config import DT_MAX_UNCAPPED
+from ..model.config import DT_MAX_UNCAPPED, FILL_TOL_STABLE
 from . import figures as F
 from .ipref import order_from_times
 from .measures import is_monotone, jaccard
@@ -21,6 +21,8 @@ from .sizes import estimate_s
 
 NAME, TITLE = "conservation", "Conservation and consistency"
 VOLUME_MAX, RANKS_MAX, OVERLAP_FB2, DS_FB2, OVERLAP_TOL = 1e-12, 1e-8, 0.9, 0.02, 0.01
+#: The default window (model note 11) against fill_batch = 1, as in check 7.
+OVERLAP_WINDOW, DS_WINDOW = 0.97, 0.01
 
 
 def _world_size():
@@ -45,12 +47,24 @@ def plan(sz):
                           series=("P_inj", "volume_error")))
     N = sz["N_fb"]
     for fb in sz["fbs"]:
-        cfg = dict(case="uncoupled", Nx=N, Ny=N, fill_batch=fb, snapshot_pv=0.0,
+        # fill_tol = 0: fill_batch alone decides the step (the window's default is not 0
+        # for this viscous invader).
+        cfg = dict(case="uncoupled", Nx=N, Ny=N, fill_batch=fb, fill_tol=0.0, snapshot_pv=0.0,
                    dt_max=DT_MAX_UNCAPPED)
         tasks.append(Task(f"fb{fb}", cfg=cfg, fields=("invaded",), post=_mask,
                           cost=estimate_s(N, 0.65, fill_batch=fb),
                           series=("P_inj", "volume_error")))
+    for tol in _tols(sz):
+        # The tolerance rule at the default dt_max, as a user gets it.
+        cfg = dict(case="uncoupled", Nx=N, Ny=N, fill_tol=tol, snapshot_pv=0.0)
+        tasks.append(Task(f"tol{tol:g}", cfg=cfg, fields=("invaded",), post=_mask,
+                          cost=estimate_s(N, 0.65, fill_batch=max(1.0, 2 * tol)),
+                          series=("P_inj", "volume_error")))
     return tasks
+
+
+def _tols(sz):
+    return sorted({float(t) for t in sz.get("tols", [])} | {FILL_TOL_STABLE})
 
 
 def evaluate(results, sz, figdir):
@@ -106,7 +120,8 @@ def _fill_batch(chk, results, sz, figdir):
             rows.append(dict(fill_batch=fb, status=r["status"] if r else "missing"))
             continue
         s = r["summary"]
-        rows.append(dict(fill_batch=fb, status="complete", steps=r["steps"], wall_s=r["wall_s"],
+        rows.append(dict(fill_batch=fb, fill_tol=0.0, status="complete", steps=r["steps"],
+                         wall_s=r["wall_s"],
                          S_p=s["S_p"], dS_p=abs(s["S_p"] - s1["S_p"]), P_avg=s["P_avg"],
                          dP_avg_rel=abs(s["P_avg"] / s1["P_avg"] - 1), P_p=s["P_p"],
                          overlap=jaccard(r["mask"], ref["mask"]),
@@ -121,10 +136,32 @@ def _fill_batch(chk, results, sz, figdir):
                                              + ", ".join(fmt(x["overlap"]) for x in ok))
             if fb2 else "n/a", bool(fb2) and fb2["overlap"] >= OVERLAP_FB2
             and fb2["dS_p"] <= DS_FB2 and falls and len(ok) == len(rows))
-    chk.text.append(f"fill_batch study ({sz['N_fb']} x {sz['N_fb']}, uncoupled case A):\n\n"
-                    + md_table(["fill_batch", "steps", "wall (s)", "S_p", "|dS_p|",
+    win = []
+    for tol in _tols(sz):
+        r = results.get(f"tol{tol:g}")
+        if not r or r["status"] != "complete":
+            win.append(dict(fill_batch=1, fill_tol=tol, status=r["status"] if r else "missing"))
+            continue
+        s = r["summary"]
+        win.append(dict(fill_batch=1, fill_tol=tol, status="complete", steps=r["steps"],
+                        wall_s=r["wall_s"], S_p=s["S_p"], dS_p=abs(s["S_p"] - s1["S_p"]),
+                        P_avg=s["P_avg"], dP_avg_rel=abs(s["P_avg"] / s1["P_avg"] - 1),
+                        P_p=s["P_p"], overlap=jaccard(r["mask"], ref["mask"]),
+                        volume_error_max=s["volume_error_max"]))
+    dflt = next((x for x in win if x["fill_tol"] == FILL_TOL_STABLE
+                 and x["status"] == "complete"), None)
+    chk.add("fill_tol window", f"fill_tol = {FILL_TOL_STABLE:g} (the default here): overlap "
+            f"with fill_batch = 1 >= {OVERLAP_WINDOW} and |dS_p| <= {DS_WINDOW}",
+            (f"overlap {fmt(dflt['overlap'])}, |dS_p| {fmt(dflt['dS_p'])}, steps "
+             f"{dflt['steps']} against {s1['steps']}") if dflt else "n/a",
+            bool(dflt) and dflt["overlap"] >= OVERLAP_WINDOW and dflt["dS_p"] <= DS_WINDOW)
+    rows += win
+    chk.text.append(f"fill_batch study ({sz['N_fb']} x {sz['N_fb']}, uncoupled case A; "
+                    "fill_tol rows at the default dt_max):\n\n"
+                    + md_table(["fill_batch", "fill_tol", "steps", "wall (s)", "S_p", "|dS_p|",
                                 "P_avg (Pa)", "|dP_avg|/P_avg", "P_p (Pa)", "overlap"],
-                               [[x["fill_batch"], x.get("steps"), x.get("wall_s"),
+                               [[x["fill_batch"], x.get("fill_tol"), x.get("steps"),
+                                 x.get("wall_s"),
                                  x.get("S_p"), x.get("dS_p"), x.get("P_avg"),
                                  x.get("dP_avg_rel"), x.get("P_p"), x.get("overlap")]
                                 for x in rows]))

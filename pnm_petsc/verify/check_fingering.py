@@ -8,7 +8,7 @@ affordable; a probe on a small network compares it with ``fill_batch = 1``.
 
 import os
 
-from ..model.config import DT_MAX_UNCAPPED
+from ..model.config import DT_MAX_UNCAPPED, FILL_TOL_STABLE
 from . import figures as F
 from .measures import INNER, boundary_fraction, fractal_dimension, jaccard, mean_std
 from .report import CheckResult, fmt, md_table
@@ -28,10 +28,11 @@ def _measure(res):
     return dict(mask=mask, D=D, boundary=boundary_fraction(mask))
 
 
-def _cfg(N, mo, q, seed, fb):
+def _cfg(N, mo, q, seed, fb, tol=0.0):
     # The default dt_max would hold the compact runs' fill_batch of 128 to ~10 pores a step.
+    # fill_tol = 0 unless asked: fill_batch alone sets the step (model note 11).
     return dict(Nx=N, Ny=N, lam=0.3, seed=seed, mu_in=mo * MU_DEF, mu_def=MU_DEF, q=q,
-                sigma=45e-3, mechanics=False, fill_batch=fb, snapshot_pv=0.0,
+                sigma=45e-3, mechanics=False, fill_batch=fb, fill_tol=tol, snapshot_pv=0.0,
                 dt_max=DT_MAX_UNCAPPED)
 
 
@@ -52,6 +53,11 @@ def plan(sz):
             tasks.append(Task(f"probe-fb{fb}-{k}", cfg=_cfg(n, CASES["vf"], sz["q"], 3100 + k, fb),
                               fields=("invaded",), post=_measure,
                               cost=estimate_s(n, 0.15, fill_batch=fb), series=("volume_error",)))
+        # The tolerance window of the stable default, on these fingers (not their default).
+        tasks.append(Task(f"probe-tol-{k}", cfg=_cfg(n, CASES["vf"], sz["q"], 3100 + k, 1,
+                                                    FILL_TOL_STABLE),
+                          fields=("invaded",), post=_measure, cost=estimate_s(n, 0.15),
+                          series=("volume_error",)))
     return tasks
 
 
@@ -125,6 +131,18 @@ def _probe(results, sz):
     if not pairs or fb == 1:
         return {}
     s1, sk, d1, dk, ov = (mean_std([p[i] for p in pairs])[0] for i in range(5))
-    return dict(S_p_fb1=s1, S_p_fbk=sk, D_fb1=d1, D_fbk=dk, overlap=ov, n=len(pairs),
-                text=f"S_p {fmt(s1)} (1) vs {fmt(sk)} ({fb}); D {fmt(d1)} vs {fmt(dk)}; "
-                     f"pattern overlap {fmt(ov)} (n = {len(pairs)})")
+    out = dict(S_p_fb1=s1, S_p_fbk=sk, D_fb1=d1, D_fbk=dk, overlap=ov, n=len(pairs),
+               text=f"S_p {fmt(s1)} (1) vs {fmt(sk)} ({fb}); D {fmt(d1)} vs {fmt(dk)}; "
+                    f"pattern overlap {fmt(ov)} (n = {len(pairs)})")
+    win = []
+    for k in range(sz["probe_realizations"]):
+        a, b = results.get(f"probe-fb1-{k}"), results.get(f"probe-tol-{k}")
+        if a and b and a["status"] == b["status"] == "complete":
+            win.append((b["summary"]["S_p"], jaccard(a["mask"], b["mask"]),
+                        a["steps"] / max(b["steps"], 1)))
+    if win:
+        sw, ow, saved = (mean_std([w[i] for w in win])[0] for i in range(3))
+        out.update(S_p_tol=sw, overlap_tol=ow, steps_saved_tol=saved,
+                   text=out["text"] + f"; fill_tol = {FILL_TOL_STABLE:g} (not the default "
+                   f"here): S_p {fmt(sw)}, overlap {fmt(ow)}, {fmt(saved)}x fewer steps")
+    return out

@@ -1,9 +1,10 @@
 """Check 3: a regime map over the rate (hence Ca) and the viscosity ratio Mo.
 
-Each run's pattern is classified from measured indicators (:func:`.classify.classify`:
-saturation at percolation and overlap with the invasion-percolation cluster of the same
-network) and compared, cell by cell, with the Lenormand et al. (1988) domain in which its
-measured ``(log Mo, log Ca)`` falls (the approximate polygons of
+Each run's pattern is classified from measured indicators
+(:func:`pnm_petsc.post.patterns.classify_pattern`: saturation at percolation, boundary
+fraction and overlap with the invasion-percolation cluster of the same network) and
+compared, cell by cell, with the Lenormand et al. (1988) domain in which its measured
+``(log Mo, log Ca)`` falls (the approximate polygons of
 :mod:`pnm_petsc.post.plotting_regimes`). ``Ca`` is the simulator's (MODEL.md section 9).
 """
 
@@ -12,9 +13,10 @@ import os
 
 import numpy as np
 
+from ..post.patterns import classify_pattern
 from ..post.plotting_regimes import CLASS_COLOURS, LENORMAND_1988, MARKERS, REGIME_COLOURS
 from . import figures as F
-from .classify import agrees, classify, lenormand_domain
+from .classify import agrees, lenormand_domain
 from .measures import boundary_fraction, ip_overlap, order_distance_correlation
 from .report import CheckResult, fmt, md_table
 from .runs import Task
@@ -32,7 +34,7 @@ def _indicators(res):
     ind = dict(S_p=res["summary"]["S_p"], ip_overlap=ip_overlap(mask, f["r"], trapping=True),
                boundary=boundary_fraction(mask),
                rho_dist=order_distance_correlation(f["t_invaded"]))
-    return dict(ind, mask=mask, pattern=classify(ind))
+    return dict(ind, mask=mask, pattern=classify_pattern(ind))
 
 
 def plan(sz):

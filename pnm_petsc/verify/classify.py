@@ -1,56 +1,24 @@
-"""Pattern classes from measured indicators, and the Lenormand et al. (1988) domains.
+"""The Lenormand et al. (1988) domains and the agreement of a pattern class with them.
 
-The domains are the approximate polygons of :mod:`pnm_petsc.post.plotting_regimes`.
+The domains are the approximate polygons of :mod:`pnm_petsc.post.plotting_regimes`. The
+pattern classes themselves come from the package's one classifier,
+:func:`pnm_petsc.post.patterns.classify_pattern` (the verification passes it the boundary
+fraction and the overlap with the invasion-percolation cluster, :mod:`.measures`).
 """
 
 import math
 
 import numpy as np
 
-from ..post.plotting_io import PATTERNS, S_COMPACT
+from ..post.patterns import PATTERNS
 from ..post.plotting_regimes import LENORMAND_1988
 
-__all__ = ["IP_OVERLAP_CAPILLARY", "BOUNDARY_COMPACT", "classify", "lenormand_domain", "agrees",
-           "DOMAIN_OF"]
+__all__ = ["lenormand_domain", "agrees", "DOMAIN_OF"]
 
-#: Overlap with the invasion-percolation cluster of the same network above which a
-#: non-compact pattern is capillary fingering.
-IP_OVERLAP_CAPILLARY = 0.5
-#: A pattern with fewer than this fraction of its invaded pores on the front is compact
-#: (a disk of radius R pores has about 2 / R; a fractal cluster nearly all of them).
-BOUNDARY_COMPACT = 0.5
-#: The Lenormand domain each pattern class belongs to.
-DOMAIN_OF = {"compact": "stable displacement", "viscous fingering": "viscous fingering",
-             "capillary fingering": "capillary fingering"}
-
-
-def classify(ind):
-    """Pattern class of one run from its indicators (a pure function).
-
-    Parameters
-    ----------
-    ind : mapping
-        ``S_p`` (saturation at percolation), ``boundary`` (fraction of the invaded pores
-        with a non-invaded neighbour, :func:`.measures.boundary_fraction`; optional) and
-        ``ip_overlap`` (overlap with the invasion-percolation cluster of the same network,
-        :func:`.measures.ip_overlap`).
-
-    Returns
-    -------
-    str
-        ``"compact"`` if ``S_p`` > 0.5 (:data:`pnm_petsc.post.plotting_io.S_COMPACT`) or
-        ``boundary`` < :data:`BOUNDARY_COMPACT`, else ``"capillary fingering"`` if
-        ``ip_overlap`` >= :data:`IP_OVERLAP_CAPILLARY`, else ``"viscous fingering"`` (one of
-        :data:`pnm_petsc.post.plotting_io.PATTERNS`).
-    """
-    s = float(ind.get("S_p", float("nan")))
-    b = float(ind.get("boundary", float("nan")))
-    if (math.isfinite(s) and s > S_COMPACT) or (math.isfinite(b) and b < BOUNDARY_COMPACT):
-        return PATTERNS[0]
-    ov = float(ind.get("ip_overlap", float("nan")))
-    if math.isfinite(ov) and ov >= IP_OVERLAP_CAPILLARY:
-        return PATTERNS[2]
-    return PATTERNS[1]
+#: The Lenormand domain each pattern class (:data:`pnm_petsc.post.patterns.PATTERNS`)
+#: belongs to.
+DOMAIN_OF = dict(zip(PATTERNS, ("stable displacement", "viscous fingering",
+                                "capillary fingering"), strict=True))
 
 
 def _inside(poly, x, y):

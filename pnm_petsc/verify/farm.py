@@ -1,37 +1,19 @@
-"""Spread the tasks of a check over the ranks, as :func:`pnm_petsc.running.study.farm` does.
+"""Spread the tasks of a check over the ranks with the study farm's
+:class:`~pnm_petsc.running.farm.TaskFarm`.
 
 Tasks with ``ranks = 0`` run one after the other on every rank of ``COMM_WORLD``; the
-others run on one-rank groups, each rank taking the next task from a shared counter (MPI
-one-sided fetch-and-add on world rank 0), most expensive first, so no rank waits for
-another until the list is done. Results are gathered to world rank 0.
+others run on one-rank groups, each rank taking the next task from the farm's shared
+counter (MPI one-sided fetch-and-add on world rank 0), most expensive first, so no rank
+waits for another until the list is done. Results are gathered to world rank 0.
 """
 
 import sys
 import time
 
-import numpy as np
-
+from ..running.farm import TaskFarm
 from .runs import execute
 
 __all__ = ["run_tasks"]
-
-
-def _counter(world):
-    from mpi4py import MPI
-
-    win = MPI.Win.Allocate(8 if world.rank == 0 else 0, 8, comm=world)
-    if world.rank == 0:
-        np.frombuffer(win.tomemory(), dtype=np.int64)[:] = 0
-    world.Barrier()
-
-    def take():
-        val = np.zeros(1, dtype=np.int64)
-        win.Lock(0)
-        win.Fetch_and_op(np.ones(1, dtype=np.int64), val, 0, 0, MPI.SUM)
-        win.Unlock(0)
-        return int(val[0])
-
-    return win, take
 
 
 def _failed(task, exc, t0):
@@ -80,26 +62,19 @@ def run_tasks(tasks, label="", log=True):
         if world.rank == 0:
             mine[task.key] = res
             note(res, done)
-    solo = sorted((t for t in tasks if t.ranks != 0), key=lambda t: -t.cost)
+    solo = [t for t in tasks if t.ranks != 0]
     if solo:
-        group = world.Split(world.rank, 0)
-        comm = PETSc.Comm(group)
-        win, take = _counter(world)
-        while True:
-            k = take()
-            if k >= len(solo):
-                break
-            t0 = time.perf_counter()
-            try:
-                res = execute(solo[k], comm)
-            except Exception as exc:  # noqa: BLE001 - one-rank groups isolate failures
-                print(f"[verify {label}] {solo[k].key} crashed:", exc, file=sys.stderr)
-                res = _failed(solo[k], exc, t0)
-            mine[solo[k].key] = res
-            note(res, done + k + 1)
-        world.Barrier()
-        win.Free()
-        group.Free()
+        with TaskFarm(world, solo) as farm:
+            comm = PETSc.Comm(farm.group)
+            for k, task in farm:
+                t0 = time.perf_counter()
+                try:
+                    res = execute(task, comm)
+                except Exception as exc:  # noqa: BLE001 - one-rank groups isolate failures
+                    print(f"[verify {label}] {task.key} crashed:", exc, file=sys.stderr)
+                    res = _failed(task, exc, t0)
+                mine[task.key] = res
+                note(res, done + k + 1)
     parts = world.gather(mine, root=0)
     out = {}
     if world.rank == 0:

@@ -4,7 +4,8 @@ import os
 
 import numpy as np
 
-__all__ = ["plt", "save", "pattern_row", "pattern_grid", "xy_plot", "WIDTH_IN", "DPI"]
+__all__ = ["plt", "save", "pattern_row", "pattern_grid", "xy_plot", "displacement_row",
+           "contact_comparison", "WIDTH_IN", "DPI"]
 
 WIDTH_IN, DPI = 7.0, 100  # 700 px wide
 _INVADED = "#2166ac"
@@ -17,9 +18,9 @@ def plt():
     return use_agg()
 
 
-def save(fig, path):
-    """Save as PNG at :data:`DPI`, close, return the path relative to the report."""
-    fig.savefig(path, dpi=DPI)
+def save(fig, path, dpi=DPI):
+    """Save as PNG at ``dpi`` (:data:`DPI`), close, return the path relative to the report."""
+    fig.savefig(path, dpi=dpi)
     plt().close(fig)
     return os.path.join(os.path.basename(os.path.dirname(path)), os.path.basename(path))
 
@@ -143,3 +144,108 @@ def xy_plot(curves, path, xlabel, ylabel, title=None, logx=False, logy=False, hl
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return save(fig, path)
+
+
+def displacement_row(us, titles, path, a=1e-3, suptitle=None, ring=None, shared=False,
+                     dpi=DPI):
+    """Maps of the displacement magnitude ``|u|`` side by side (one colour scale each).
+
+    Parameters
+    ----------
+    us : list of ndarray
+        Node displacements ``(2, Nx + 1, Ny + 1)`` (m).
+    titles : list of str
+    path : str
+        PNG file.
+    a : float, optional
+        Particle radius (m): the axes are in mm, nodes at ``2 a (i, j)``.
+    suptitle : str, optional
+    ring : tuple of float, optional
+        ``(r_min, r_max)`` in pores: dashed circles around the centre.
+    shared : bool, optional
+        One colour scale for all maps (default: each its own, so the shapes compare).
+    dpi : int, optional
+
+    Returns
+    -------
+    str
+        Path relative to the report directory.
+    """
+    from matplotlib.patches import Circle
+
+    mags = [np.hypot(u[0], u[1]) * 1e6 for u in us]
+    top = max(float(m.max()) for m in mags)
+    n = len(us)
+    fig, axes = plt().subplots(1, n, figsize=(WIDTH_IN, WIDTH_IN / n * 0.92 + 0.5),
+                               squeeze=False)
+    for ax, m, title in zip(axes[0], mags, titles, strict=True):
+        nx, ny = m.shape
+        ext = [0, 2e3 * a * (nx - 1), 0, 2e3 * a * (ny - 1)]
+        im = ax.imshow(m.T, origin="lower", extent=ext, cmap="magma",
+                       vmin=0, vmax=top if shared else float(m.max()) or 1.0,
+                       interpolation="nearest")
+        cb = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.03)
+        cb.set_label("|u| (µm)", fontsize=7)
+        cb.ax.tick_params(labelsize=6)
+        if ring is not None:
+            c = (ext[1] / 2, ext[3] / 2)
+            for r in ring:
+                ax.add_patch(Circle(c, 2e3 * a * r, fill=False, ec="#4dac26", lw=0.8,
+                                    ls="--"))
+        ax.set_title(title, fontsize=7)
+        ax.set_xlabel("x (mm)", fontsize=7)
+        ax.set_ylabel("y (mm)", fontsize=7)
+        ax.tick_params(labelsize=6)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=8)
+    fig.tight_layout()
+    return save(fig, path, dpi)
+
+
+def contact_comparison(runs, path, labels=None, ring=(10.0, 30.0), snapshot="percolation"):
+    """The displacement maps of run files side by side, with the axis/diagonal ratio.
+
+    For the README's figure (issue #16): the default case with ``contact = "normal"`` and
+    ``"mindlin"``, ``python -c "from pnm_petsc.verify.figures import contact_comparison;
+    contact_comparison(['A-normal.h5', 'A-mindlin.h5'], 'docs/figures/displacement-contact.png')"``.
+
+    Parameters
+    ----------
+    runs : list of str
+        Run files.
+    path : str
+        PNG file (written at 130 dpi).
+    labels : list of str, optional
+        Panel labels (default: ``contact = <law>`` from each file's configuration).
+    ring : tuple of float
+        Ring of the ratio, pores from the inlet.
+    snapshot : str
+        Snapshot label.
+
+    Returns
+    -------
+    list of dict
+        Per run: ``label, axis_ratio, u_max`` (of the snapshot) and the summary's ``S_p,
+        P_avg``.
+    """
+    from ..post.anisotropy import axis_diagonal_ratio
+    from ..post.reader import RunFile
+
+    us, rows, a = [], [], 1e-3
+    for k, run in enumerate(runs):
+        with RunFile(run) as f:
+            u = np.moveaxis(np.asarray(f.snapshot(snapshot)["u"], dtype=float), -1, 0)
+            cfg, summ = f.config, f.summary
+        a = float(cfg["a"])
+        N = u.shape[1] - 1
+        label = labels[k] if labels else f"contact = {cfg.get('contact', 'normal')}"
+        rows.append(dict(label=label, u_max=float(np.hypot(u[0], u[1]).max()),
+                         axis_ratio=axis_diagonal_ratio(u, (N / 2, N / 2), *ring),
+                         S_p=float(summ["S_p"]), P_avg=float(summ["P_avg"])))
+        us.append(u)
+    titles = [f"{r['label']}: axis/diagonal {r['axis_ratio']:.2f}, u_max "
+              f"{1e6 * r['u_max']:.0f} µm" for r in rows]
+    displacement_row(us, titles, path, a=a, ring=ring, dpi=130, suptitle=(
+        f"|u| at {snapshot}; axis/diagonal: mean |u| within 11.25° of the lattice axes over "
+        f"that near the diagonals,\n{ring[0]:g}-{ring[1]:g} pores from the inlet (dashed)"))
+    return rows

@@ -18,9 +18,11 @@ FULL = {
     "regimes": dict(N=64, q=[1e-11, 1e-9, 1e-7, 1e-5, 1e-3], mo=[1e-4, 1e-2, 1.0, 1e2]),
     "publication": dict(N=80, stop_past="pv:2", stiffness=[50e3, 50e6],
                         viscosity=[0.0, 1e-5, 1e-4, 1e-3], rates=[1e-10, 1e-9, 1e-8, 1e-7],
-                        lams=[0.1, 0.5, 0.9], lam_realizations=20, lam_fb=16),
+                        lams=[0.1, 0.5, 0.9], lam_realizations=20, lam_fb=16,
+                        contacts=["normal", "mindlin"]),
     "lab": dict(N=80),
-    "conservation": dict(N_ranks=48, N_fb=96, fbs=[1, 2, 4, 8, 16, 32, 64]),
+    "conservation": dict(N_ranks=48, N_fb=96, fbs=[1, 2, 4, 8, 16, 32, 64], tols=[0.5, 1, 2, 4]),
+    "steprule": dict(N=128, seed=0, tols=[0.5, 2.0]),
 }
 
 #: Reduced sizes: the machinery end to end in a few minutes (not a verification).
@@ -33,9 +35,11 @@ QUICK = {
     "regimes": dict(N=32, q=[1e-11, 1e-7, 1e-3], mo=[1e-4, 1.0, 1e2]),
     "publication": dict(N=32, stop_past="pv:1.5", stiffness=[50e3, 50e6],
                         viscosity=[0.0, 1e-4], rates=[1e-9, 1e-8, 1e-7],
-                        lams=[0.1, 0.5, 0.9], lam_realizations=3, lam_fb=8),
+                        lams=[0.1, 0.5, 0.9], lam_realizations=3, lam_fb=8,
+                        contacts=["normal", "mindlin"]),
     "lab": dict(N=32),
-    "conservation": dict(N_ranks=32, N_fb=48, fbs=[1, 2, 4, 8, 16]),
+    "conservation": dict(N_ranks=32, N_fb=48, fbs=[1, 2, 4, 8, 16], tols=[2]),
+    "steprule": dict(N=32, seed=0, tols=[2.0]),
 }
 
 #: Estimated wall minutes of the full run per check on 2 ranks (1-rank tasks on both ranks;
@@ -43,9 +47,11 @@ QUICK = {
 #: December 2026 runs: ip 6 runs at q = 1e-15 of 30-85 s + 2 at 1e-13 + references; regimes
 #: 20 x ~8 s; lab oil ~290 s, water ~50 s; fingering 4 VF x ~600 s (fill_batch 4) + 4
 #: compact x ~210 s (fill_batch 128); publication 13 runs of 25-180 s, E* = 50 kPa ~530 s
-#: (Anderson), 60 x ~11 s (fill_batch 16); conservation fill_batch = 1 on 96 x 96 ~120 s.
-ESTIMATE_MIN = {"ip": 4.5, "fingering": 27, "regimes": 1.5, "publication": 16, "lab": 3,
-                "conservation": 3}
+#: (Anderson), 60 x ~11 s (fill_batch 16), once per contact law (issue #16: a Mindlin run
+#: costs about twice an axial one, estimated); conservation fill_batch = 1 on 96 x 96
+#: ~120 s.
+ESTIMATE_MIN = {"ip": 4.5, "fingering": 27, "regimes": 1.5, "publication": 45, "lab": 3,
+                "conservation": 3, "steprule": 30}
 
 
 def sizes(quick):
