@@ -72,7 +72,14 @@ RESTART_KEYS = ("stop", "max_steps", "snapshot_pv", "checkpoint_every_s", "coupl
 def main(argv=None):
     """Entry point; returns the exit status. A closed stdout (``| head``) ends it quietly."""
     try:
-        return _main(sys.argv[1:] if argv is None else list(argv))
+        try:
+            status = _main(sys.argv[1:] if argv is None else list(argv))
+        except SystemExit as exc:  # argparse: --help, usage errors
+            status = exc.code
+        # A pipe's stdout is block-buffered: flush here, where a closed reader is caught,
+        # not at interpreter exit, where Python can only print "Exception ignored".
+        sys.stdout.flush()
+        return status
     except BrokenPipeError:
         quiet_broken_pipe()
         return 1

@@ -187,6 +187,7 @@ def _closed_stdout(args):
     os.close(read)
     env = dict(os.environ, **MPI_ENV)
     env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    env.pop("PYTHONUNBUFFERED", None)  # as a user's shell has it: stdout block-buffered
     try:
         return subprocess.run([sys.executable, "-m", "pnm_petsc", *args], stdout=write,
                               stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env,

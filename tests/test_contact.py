@@ -367,13 +367,14 @@ def test_normal_contacts_keep_three_entries_a_row(problem):
 
 @pytest.mark.mpi
 def test_mindlin_runs_give_the_same_answer_on_one_and_two_ranks(tmp_path):
-    # A soft, coupled run in which contacts open (test_parallel.py's case): the Mindlin
-    # solid on 1 rank (Cholesky of the preconditioning matrix) and 2 (redundant Cholesky).
+    # A soft, coupled run in which contacts open (test_parallel.py's case, softer and
+    # faster: 28 contacts open): the Mindlin solid on 1 rank (Cholesky of the
+    # preconditioning matrix) and 2 (redundant Cholesky).
     import h5py
     from conftest import run_cli
 
     args = ["run", "runs/cases/small.toml", "--set", "Nx=16", "--set", "Ny=14", "--set",
-            "lam=0.4", "--set", "seed=5", "--set", "q=1e-8", "--set", "E_star=20e3",
+            "lam=0.4", "--set", "seed=5", "--set", "q=1e-7", "--set", "E_star=10e3",
             "--set", "snapshot_pv=0", "--set", "contact=mindlin", "--progress", "0"]
     out = {}
     for n in (1, 2):

@@ -103,7 +103,9 @@ def collective_main(func, petsc_args=()):
 
     world = MPI.COMM_WORLD
     try:
-        return func()
+        status = func()
+        sys.stdout.flush()  # a closed reader is caught here, not at interpreter exit
+        return status
     except BrokenPipeError:
         quiet_broken_pipe()
         if world.size > 1:
