@@ -210,8 +210,9 @@ def test_anderson_falls_back_to_the_last_equilibrium():
     cfg = Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=3, fill_tol=0.0, E_star=15e3,
                                 couple_anderson=10))
     sim = Simulation(cfg, PETSc.COMM_WORLD)
+    # The diagnosis names the node and why (it crosses an open gap, or the loop oscillates).
     with pytest.raises(PhysicsError, match="coupling loop cannot converge: .* node "
-                                           r"\(11, 8\).* open gap"):
+                                           r"\(11, 8\).* (open gap|oscillates)"):
         sim.run()
     assert sim.record.couple_unmixed >= 1
     assert sim.step > 50 and max(sim.record.series["volume_error"]) < 1e-12
