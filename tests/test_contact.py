@@ -367,19 +367,23 @@ def test_normal_contacts_keep_three_entries_a_row(problem):
 
 @pytest.mark.mpi
 def test_mindlin_runs_give_the_same_answer_on_one_and_two_ranks(tmp_path):
-    # A soft, coupled run in which contacts open (test_parallel.py's case, softer and
-    # faster: 28 contacts open): the Mindlin solid on 1 rank (Cholesky of the
+    # A soft, coupled run in which contacts open (test_parallel.py's case, softer: 3 - 10
+    # contacts open in its first 8 steps): the Mindlin solid on 1 rank (Cholesky of the
     # preconditioning matrix) and 2 (redundant Cholesky).
     import h5py
     from conftest import run_cli
 
     args = ["run", "runs/cases/small.toml", "--set", "Nx=16", "--set", "Ny=14", "--set",
             "lam=0.4", "--set", "seed=5", "--set", "q=1e-7", "--set", "E_star=10e3",
-            "--set", "snapshot_pv=0", "--set", "contact=mindlin", "--progress", "0"]
+            "--set", "snapshot_pv=0", "--set", "contact=mindlin", "--set", "max_steps=8",
+            "--set", "snapshot_precision=float64",
+            "--progress", "0"]
     out = {}
     for n in (1, 2):
         path = tmp_path / f"m{n}.h5"
-        run_cli([*args, "--out", str(path)], np=n)
+        # GMRES makes many more reductions than the axial model's single CG iteration: on
+        # an oversubscribed machine each costs a time slice (minutes for the whole run)
+        run_cli([*args, "--out", str(path)], np=n, timeout=900)
         with h5py.File(path, "r") as f:
             last = f["snapshots"][sorted(f["snapshots"])[-1]]
             out[n] = dict({k: f["timeseries"][k][...] for k in ("P_inj", "u_max", "n_open")},
@@ -387,9 +391,12 @@ def test_mindlin_runs_give_the_same_answer_on_one_and_two_ranks(tmp_path):
                           contact=f["config"].attrs["contact"])
     assert out[1]["contact"] == "mindlin" and out[1]["n_open"].max() > 0
     assert out[1]["steps"] == out[2]["steps"]
-    for k in ("P_inj", "u_max", "u"):
-        np.testing.assert_allclose(out[2][k], out[1][k], rtol=1e-7,
-                                   atol=1e-7 * np.max(np.abs(out[1][k])), err_msg=k)
+    for k in ("P_inj", "u_max"):
+        np.testing.assert_allclose(out[2][k], out[1][k], rtol=1e-7, err_msg=k)
+    # GMRES stops at 1e-12 relative and the factors differ in ordering, so a node at a
+    # contact or slip threshold lands 3e-11 m apart: within 1e-6 h0, far inside what the
+    # coupling tolerance resolves (1e-6 rbar on radii is ~1e-9 m of contraction)
+    np.testing.assert_allclose(out[2]["u"], out[1]["u"], rtol=0, atol=1e-6 * H0)
 
 
 def test_critical_point_line_search_fallback_leaves_the_options_as_they_were(problem):

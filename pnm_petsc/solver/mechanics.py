@@ -373,17 +373,24 @@ class MechanicsProblem:
             # critical-point line search (exact for the axial model, whose residual is the
             # gradient of a convex energy; it also got the Mindlin solid past such stalls)
             # goes on from where it stopped.
+            stalled = self.u.copy()
             its += self._solve_with_linesearch("cp")
-            reason = self.snes.getConvergedReason()
+            if self.snes.getConvergedReason() <= 0:
+                # no better: report the stall, not wherever the retry went (it may run off)
+                self.u.copy(stalled)
+            else:
+                reason = self.snes.getConvergedReason()
+            stalled.destroy()
             self.linesearch_retries += 1
         if u0 is not None:
             u0.destroy()
         self.its_total += its
         if reason <= 0:
+            where = self._worst_residual()  # also evaluates F at the displacement kept
             raise ConvergenceError(
                 "mechanics SNES", reason, its,
-                f"|F| = {self.snes.getFunctionNorm():.3e}, linear its "
-                f"{self.snes.getLinearSolveIterations()}; {self._worst_residual()}")
+                f"|F| = {self._F.norm():.3e}, linear its "
+                f"{self.snes.getLinearSolveIterations()}; {where}")
         return its
 
     def refresh_preconditioner(self):

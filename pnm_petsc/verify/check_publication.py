@@ -17,7 +17,7 @@ from ..post.anisotropy import axis_diagonal_ratio
 from . import figures as F
 from . import publication_items as items
 from .measures import boundary_fraction, ip_overlap
-from .report import CheckResult, cell, fmt, md_table
+from .report import CheckResult, fmt, md_table
 from .runs import Task
 from .sizes import estimate_s
 
@@ -123,7 +123,7 @@ def evaluate(results, sz, figdir):
         if sub.error:
             chk.error = f"{law}: {sub.error}"
     chk.text.insert(0, _side_by_side(per_law, laws))
-    _contact_figure(chk, per_law, laws, results, sz, figdir)
+    _contact_figure(chk, laws, results, sz, figdir)
     return chk
 
 
@@ -158,11 +158,10 @@ def _side_by_side(per_law, laws):
         f"{sum(c.passed is False for c in per_law[law].criteria)} fail"
         for law in laws)
     return ("Side by side, the same criteria under each contact law (" + counts + "):\n\n"
-            + md_table(["item", "criterion", *[f"contact = {law}" for law in laws]],
-                       [[cell(x) for x in r] for r in rows]))
+            + md_table(["item", "criterion", *[f"contact = {law}" for law in laws]], rows))
 
 
-def _contact_figure(chk, per_law, laws, results, sz, figdir):
+def _contact_figure(chk, laws, results, sz, figdir):
     """Displacement maps of case A at percolation under each law (issue #16)."""
     runs = [results.get(f"{law}/A-past", {}) for law in laws]
     if not all(r.get("u") is not None for r in runs):
