@@ -91,13 +91,16 @@ def test_fill_tol_window_and_its_default():
     from pnm_petsc.model.config import FILL_TOL_STABLE, ConfigError
 
     # The window is the default where the invader is at least as viscous as the defender.
-    assert Config().fill_tol == 0.0 < FILL_TOL_STABLE  # opt-in: model note 11
-    assert Config(mu_in=1e-4).fill_tol == 0.0
+    assert Config().fill_tol == FILL_TOL_STABLE > 0  # case A: mu_in = 28 mPa s > mu_def
+    assert Config(mu_in=1e-3, mu_def=1e-3).fill_tol == FILL_TOL_STABLE
+    assert Config(mu_in=1e-4).fill_tol == 0.0  # fingers: one pore a step (model note 11)
+    assert Config(mu_in=0.0).fill_tol == 0.0  # the invasion-percolation limit
+    assert Config(fill_tol=0.0).fill_tol == 0.0  # MODEL.md section 8 literally, on request
     assert Config(mu_in=1e-4, fill_tol=0.5).fill_tol == 0.5
     with pytest.raises(ConfigError, match="fill_tol must be in"):
         Config(fill_tol=-0.1)
     _, s1, ser1 = run(Nx=12, Ny=12, mechanics=False)
-    _, sw, serw = run(Nx=12, Ny=12, mechanics=False, fill_tol=FILL_TOL_STABLE)
+    _, sw, serw = run(Nx=12, Ny=12, mechanics=False, fill_tol=None)  # the default
     assert sw["steps"] < s1["steps"] / 2
     assert np.max(serw["volume_error"]) < 1e-12
     assert np.max(np.diff(serw["n_invaded"])) > 1
@@ -122,9 +125,22 @@ def test_haines_jumps_at_low_rate():
 def test_couple_max_it_warns_and_is_recorded():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        _, summary, _ = run(Nx=8, Ny=8, couple_max_it=1)
+        _, summary, _ = run(Nx=8, Ny=8, couple_max_it=1, couple_newton=False)
     assert summary["couple_maxed"] > 0
     assert any("couple_max_it" in str(w.message) for w in caught)
+
+
+def test_coupled_newton_reaches_the_loops_equilibrium():
+    # couple_max_it = 1 hands every step to the coupled Newton (model note 13): it must
+    # find the state the converged staggered loop finds (the same pores in the same steps).
+    s_loop, sum_loop, ser_loop = run(Nx=8, Ny=8)
+    s_newton, sum_newton, ser_newton = run(Nx=8, Ny=8, couple_max_it=1)
+    assert sum_newton["couple_newton"] == sum_newton["steps"] == sum_loop["steps"]
+    assert sum_newton["couple_maxed"] == 0 == sum_loop["couple_newton"]
+    np.testing.assert_array_equal(s_newton.kind, s_loop.kind)
+    np.testing.assert_allclose(ser_newton["P_inj"], ser_loop["P_inj"], rtol=1e-6)
+    np.testing.assert_allclose(ser_newton["u_max"], ser_loop["u_max"], rtol=1e-5)
+    assert np.max(np.abs(s_newton.r - s_loop.r)) <= 1e-5 * s_loop.cfg.rbar
 
 
 def test_snes_options_prefix_and_failure_is_loud():
@@ -179,8 +195,30 @@ def test_anderson_solves_a_slow_linear_fixed_point_in_few_iterations():
 
 @pytest.fixture(scope="module")
 def soft_plain_and_anderson():
-    # E* = 10 kPa on 16 x 16: the plain loop takes up to ~90 iterations a step.
-    return run(E_star=10e3, seed=3), run(E_star=10e3, seed=3, couple_anderson=10)
+    # E* = 10 kPa on 16 x 16: the literal loop (MODEL.md section 7, not relaxed) takes up to
+    # ~90 iterations a step.
+    return (run(E_star=10e3, seed=3, couple_relax=False),
+            run(E_star=10e3, seed=3, couple_anderson=10, couple_relax=False))
+
+
+def test_relaxed_loop_reaches_the_literal_loops_fixed_point_sooner(soft_plain_and_anderson):
+    # The default relaxes a loop that still changes the radii by > 0.1 rbar after 10
+    # iterations (model note 13): same fixed point, fewer iterations; a stiff solid is never
+    # relaxed.
+    sp, sum_p, ser_p = soft_plain_and_anderson[0]
+    sr, sum_r, ser_r = run(E_star=10e3, seed=3)
+    assert sum_r["couple_relaxed"] > 0 == sum_p["couple_relaxed"]
+    assert sum_r["steps"] == sum_p["steps"]
+    np.testing.assert_array_equal(sr.kind, sp.kind)
+    assert np.max(np.abs(sr.r - sp.r)) <= 2e-6 * sp.cfg.rbar
+    np.testing.assert_allclose(ser_r["P_inj"], ser_p["P_inj"], rtol=1e-5)
+    assert ser_r["coupling_its"].max() < 0.5 * ser_p["coupling_its"].max()
+    assert ser_r["coupling_its"].sum() < ser_p["coupling_its"].sum()
+    assert sum_r["couple_maxed"] == 0
+
+
+def test_a_stiff_solid_is_never_relaxed(coupled):
+    assert coupled[1]["couple_relaxed"] == 0
 
 
 def test_anderson_reaches_the_plain_loops_fixed_point(soft_plain_and_anderson):
@@ -201,21 +239,79 @@ def test_anderson_needs_fewer_coupling_iterations(soft_plain_and_anderson):
     assert ser_a["coupling_its"].max() < 0.6 * ser_p["coupling_its"].max()
 
 
+def _soft_15kpa(**kw):
+    return Simulation(Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=3, fill_tol=0.0,
+                                            E_star=15e3, couple_anderson=10, **kw)),
+                      PETSc.COMM_WORLD)
+
+
 def test_anderson_falls_back_to_the_last_equilibrium():
-    # E* = 15 kPa: one mixed iterate gives pressures the solid cannot balance (Newton
-    # stalls); the loop restores the last equilibrium and goes on. Later a particle between
-    # two open contacts makes the loop cycle, which stops the run (README model note 12).
+    # E* = 15 kPa, the loop not relaxed: one mixed iterate gives pressures the solid cannot
+    # balance (Newton stalls); the loop restores the last equilibrium and goes on. Later a
+    # particle between two open contacts makes the loop cycle, which stops the run (README
+    # model note 12).
     from pnm_petsc.model.errors import PhysicsError
 
-    cfg = Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=3, fill_tol=0.0, E_star=15e3,
-                                couple_anderson=10))
-    sim = Simulation(cfg, PETSc.COMM_WORLD)
+    sim = _soft_15kpa(couple_relax=False, couple_newton=False)
     # The diagnosis names the node and why (it crosses an open gap, or the loop oscillates).
     with pytest.raises(PhysicsError, match="coupling loop cannot converge: .* node "
                                            r"\(11, 8\).* (open gap|oscillates)"):
         sim.run()
     assert sim.record.couple_unmixed >= 1
     assert sim.step > 50 and max(sim.record.series["volume_error"]) < 1e-12
+
+
+def test_relaxing_the_loop_does_not_get_past_the_soft_solid_stop():
+    # The same run relaxed (model note 13) without the coupled Newton: it stops near the
+    # same step and node, and says it was relaxed as far as it goes.
+    from pnm_petsc.model.errors import PhysicsError
+
+    sim = _soft_15kpa(couple_newton=False)
+    with pytest.raises(PhysicsError, match=r"coupling loop cannot converge \(relaxed down to "
+                                           r"0.0625\): .* node \(1[01], 8\).* "
+                                           r"(open gap|oscillates)"):
+        sim.run()
+    assert sim.record.couple_relaxed >= 1
+    assert sim.step > 50 and max(sim.record.series["volume_error"]) < 1e-12
+
+
+def test_coupled_newton_carries_the_soft_solid_to_percolation():
+    # The defaults (relaxation, then the coupled Newton, model note 13) take the same run
+    # to percolation with no step at couple_max_it; each Newton solve ends where the solid
+    # balances the pressure solved on its own radii (recomputed here, independently of
+    # the SNES's test), with the meniscus set of that pressure.
+    sim = _soft_15kpa()
+    newton, balance = sim.__class__, []
+
+    def solve_and_check(orig):
+        def wrapped():
+            res, its = orig()
+            cn, mech = sim._coupled, sim.mech
+            active = sim.pressure.active.copy()
+            cn._residual(None, mech.u, cn.F)
+            balance.append((cn.F.norm(PETSc.NormType.INFINITY) / mech.F0,
+                            bool((sim.pressure.active == active).all()), its))
+            return res, its
+        return wrapped
+
+    orig_couple = newton.couple
+
+    def couple(self):
+        if self._coupled is not None and not hasattr(self._coupled, "_checked"):
+            self._coupled.solve = solve_and_check(self._coupled.solve)
+            self._coupled._checked = True
+        return orig_couple(self)
+
+    sim.couple = couple.__get__(sim)
+    # the Newton object exists only once needed: make it now so the wrapper sees every solve
+    from pnm_petsc.solver.coupling import CoupledNewton
+
+    sim._coupled = CoupledNewton(sim)
+    summary = sim.run()
+    assert summary["percolated"] and summary["couple_maxed"] == 0
+    assert summary["couple_newton"] == len(balance) >= 1
+    assert all(f < 1e-8 and same and its >= 1 for f, same, its in balance), balance
+    assert max(sim.record.series["volume_error"]) < 1e-12
 
 
 def test_trial_radii_reject_unphysical_displacements(soft_plain_and_anderson):

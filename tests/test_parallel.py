@@ -83,3 +83,24 @@ def test_anderson_coupling_same_answer_on_two_ranks(tmp_path):
             _close(ts2[k], ts1[k], k)
     for k in fields1:
         _close(fields2[k], fields1[k], k)
+
+
+@pytest.mark.mpi
+def test_coupled_newton_gives_the_same_answer_on_one_and_two_ranks(tmp_path):
+    # couple_max_it = 1 hands every step to the coupled Newton (README model note 13):
+    # matrix-free Newton, redundant Cholesky on 2 ranks; the same steps and pores, and the
+    # state to within the Newton's tolerance.
+    args = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--set",
+            "E_star=50e3", "--set", "couple_max_it=1", "--set", "max_steps=8", "--set",
+            "snapshot_pv=0", "--set", "snapshot_precision=float64", "--progress", "0"]
+    out = {}
+    for n in (1, 2):
+        path = tmp_path / f"n{n}.h5"
+        run_cli([*args, "--out", str(path)], np=n)
+        out[n] = _load(path)
+    (ts1, f1, s1), (ts2, f2, s2) = out[1], out[2]
+    assert s1["couple_newton"] == s2["couple_newton"] == s1["steps"] == s2["steps"] >= 8
+    np.testing.assert_array_equal(ts1["n_invaded"], ts2["n_invaded"])
+    np.testing.assert_array_equal(f1["t_invaded"] > 0, f2["t_invaded"] > 0)
+    np.testing.assert_allclose(ts2["P_inj"], ts1["P_inj"], rtol=1e-7)
+    np.testing.assert_allclose(f2["u"], f1["u"], rtol=0, atol=1e-7 * np.abs(f1["u"]).max())

@@ -21,7 +21,7 @@ from pnm_petsc.verify.measures import (
     pore_distance,
     value_at,
 )
-from pnm_petsc.verify.report import CheckResult, write_report
+from pnm_petsc.verify.report import CheckResult, kept_checks, write_report
 
 
 def disk(N, R):
@@ -223,6 +223,42 @@ def test_report_has_a_pass_or_fail_line_per_check(tmp_path):
     assert [data["checks"][k]["passed"] for k in "abc"] == [True, False, False]
     assert data["checks"]["b"]["numbers"]["v"] is None
     assert data["fill_batch"][0]["S_p"] == 0.5
+
+
+def test_only_rewrites_the_checks_it_reruns_and_keeps_the_others(tmp_path):
+    # verify --only: the report keeps the checks not re-run, section and verdict as they
+    # were, marked with the commit that made them; a quick report is never merged in
+    out = str(tmp_path)
+    a = CheckResult("a", "First check", wall_s=60.0)
+    a.add("x", "x < 1", "0.5", True)
+    b = CheckResult("b", "Second check", wall_s=120.0, setup="b on 8 x 8")
+    b.add("y", "y > 1", "0.5", False)
+    b.text.append("| run | y |\n|---|---|\n| r0 | 0.5 |")
+    b.figures.append(("figures/b.png", "The b figure"))
+    meta = dict(mode="full", wall_s=180.0, commit="aaaa", date="day 1")
+    write_report(out, [a, b], meta, extra=dict(fill_batch=[1]))
+    kept, extra = kept_checks(out, ["a"], "full")
+    assert [c.name for c in kept] == ["b"] and extra == dict(fill_batch=[1])
+    assert kept[0].passed is False and kept[0].wall_s == 120.0 and kept[0].commit == "aaaa"
+    a2 = CheckResult("a", "First check", wall_s=30.0)
+    a2.add("x", "x < 1", "2.0", False)
+    md, js = write_report(out, [a2, *kept], dict(meta, commit="bbbb", date="day 2"), extra)
+    text = open(md).read()
+    assert "x < 1 → 2.0" in text and "x < 1 → 0.5" not in text
+    assert "y > 1 → 0.5" in text and "| r0 | 0.5 |" in text and "![The b figure]" in text
+    assert "b on 8 x 8" in text and "0 of 2 checks pass" in text
+    assert text.count("kept from the report of commit `aaaa`, day 1") == 1
+    data = json.load(open(js))
+    assert data["checks"]["a"]["commit"] == "bbbb" and data["checks"]["b"]["commit"] == "aaaa"
+    assert data["checks"]["b"]["kept"] and data["fill_batch"] == [1]
+    # kept twice: still one marker, still the first commit
+    again, _ = kept_checks(out, ["a"], "full")
+    write_report(out, [a2, *again], dict(meta, commit="cccc", date="day 3"))
+    text = open(md).read()
+    assert text.count("*Not re-run: kept from") == 1 and "commit `aaaa`, day 1" in text
+    assert "| r0 | 0.5 |" in text
+    assert kept_checks(out, ["a"], "quick") == ([], {})
+    assert kept_checks(str(tmp_path / "none"), ["a"]) == ([], {})
 
 
 def test_one_task_runs_and_reports(comm):

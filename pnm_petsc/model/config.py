@@ -64,9 +64,9 @@ def _is_none(v) -> bool:
 
 
 _INF = math.inf
-#: The step window (``fill_tol``) measured for invaders at least as viscous as the defender:
-#: pores whose fill time is within (1 + FILL_TOL_STABLE) of the step's first share the step
-#: (model note 11; verification check 7 judges it). Not yet the default: see note 11.
+#: The step window (``fill_tol``), the default for invaders at least as viscous as the
+#: defender: pores whose fill time is within (1 + FILL_TOL_STABLE) of the step's first share
+#: the step (model note 11; verification check 7 judged it on 128 x 128).
 FILL_TOL_STABLE = 2.0
 # key: (kind, lower, upper, interval, default shown by --help, meaning)
 _SPEC = {
@@ -93,7 +93,7 @@ _SPEC = {
     "mechanics": ("bool", 0, 0, "", "true", "solve the solid (two-way coupling)"),
     "trapping": ("bool", 0, 0, "", "true", "trap enclosed defending fluid"),
     "fill_batch": ("int", 1, _INF, "[]", "1", "pores that fill per step"),
-    "fill_tol": ("real", 0, 1e3, "[]", "0 (one pore a step; try 2 if mu_in >= mu_def)",
+    "fill_tol": ("real", 0, 1e3, "[]", "2 if mu_in >= mu_def, else 0 (one pore a step)",
                  "pores filling within (1 + fill_tol) x the first fill time share a step"),
     "dt_max": ("real", 0, _INF, "()", "10 Vp/q", "time-step cap (s)"),
     "stop": ("stop", 0, 0, "", "percolation", "when to stop, X > 0"),
@@ -103,6 +103,10 @@ _SPEC = {
                            "skip a mechanics solve whose predicted |dr| is converged"),
     "couple_anderson": ("int", 0, 50, "[]", "0",
                         "Anderson depth of the coupling loop (soft solids), 0: plain loop"),
+    "couple_relax": ("bool", 0, 0, "", "true",
+                     "halve the loop's step while it still oscillates (soft solids)"),
+    "couple_newton": ("bool", 0, 0, "", "true",
+                      "coupled Newton where the loop does not converge (soft solids)"),
     "haines_drop": ("real", 0, 1, "()", "0.05", "relative P_inj fall counted as Haines jump"),
     "k_stab": ("real", 0, _INF, "()", "1e-6 K(h0)", "Jacobian stabilisation stiffness (N/m)"),
     "snapshot_pv": ("real", 0, _INF, "[)", "0.05", "PV between snapshots, 0: none"),
@@ -122,9 +126,9 @@ _DEFAULTS = {
     "dt_max": lambda r: 10.0 * pore_volume(r["a"], r["D"]) / r["q"],
     "k_stab": lambda r: 1e-6 * float(hertz_force_stiffness(r["h0"], r["E_star"], r["a"])[1]),
     # The window is as accurate as one pore a step on stable fronts only (verification
-    # check 7, model note 11): a less viscous invader fingers, and its fingers are chaotic.
-    # Opt-in until verification check 7 (128 x 128) has passed in full: see model note 11.
-    "fill_tol": lambda r: 0.0,
+    # check 7, model note 11): a less viscous invader fingers, and its fingers are chaotic;
+    # an inviscid one is the invasion-percolation limit, one pore a step by definition.
+    "fill_tol": lambda r: FILL_TOL_STABLE if r["mu_in"] >= r["mu_def"] > 0 else 0.0,
 }
 #: Keys whose resolved default may be 0.
 _ZERO_DEFAULT_OK = ("fill_tol",)
@@ -298,6 +302,8 @@ class Config:
     couple_max_it: int = 100
     couple_extrapolate: bool = True
     couple_anderson: int = 0
+    couple_relax: bool = True
+    couple_newton: bool = True
     haines_drop: float = 0.05
     k_stab: float | None = None
     snapshot_pv: float = 0.05

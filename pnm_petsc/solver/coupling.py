@@ -1,4 +1,5 @@
-"""Anderson acceleration of the staggered coupling loop (opt-in: ``couple_anderson``).
+"""Anderson acceleration of the staggered coupling loop (opt-in: ``couple_anderson``), and
+the coupled Newton solve a loop that cannot converge falls back to (``couple_newton``).
 
 The loop of MODEL.md section 7 is a fixed-point iteration ``u -> G(u)`` on the node
 displacements: radii from ``u``, pressure on those radii, then the solid's equilibrium
@@ -8,12 +9,23 @@ Anderson mixing (Walker and Ni 2011, "type II") picks the next displacement as t
 combination of the last ``depth`` mechanics outputs that minimises the linearised residual
 ``G(u) - u``. The fixed point, and the stopping test on ``max |dr| / rbar``, are those of
 the plain loop: only the iterates that lead there differ.
+
+Where the staggered loop has no fixed point it can reach (a particle or a row of them that
+the pressure of each position pushes to the other, README model notes 12 and 13),
+:class:`CoupledNewton` solves the force balance with the pressure eliminated: the residual
+at a displacement ``u`` is the solid's force balance under the pressure solved on the radii
+of ``u``, so the pressure's dependence on ``u`` is inside the Newton step (matrix-free,
+``-couple_snes_mf_operator``, preconditioned by the solid's own Jacobian).
 """
 
 import numpy as np
 from mpi4py import MPI
+from petsc4py import PETSc
 
-__all__ = ["Anderson"]
+from ..model.errors import ConvergenceError
+from .solver_defaults import DIRECT_MAX_PORES, with_defaults
+
+__all__ = ["Anderson", "CoupledNewton"]
 
 
 class Anderson:
@@ -77,3 +89,111 @@ class Anderson:
         A[np.diag_indices_from(A)] += 1e-10 * max(float(np.trace(A)), np.finfo(float).tiny)
         gamma = np.linalg.solve(A, b)
         return (gf - gamma @ np.stack(self._dG)).reshape(g.shape)
+
+
+class CoupledNewton:
+    """Newton on the coupled force balance ``F(u) = K(u) - f(p(u))``, options prefix
+    ``couple_``.
+
+    ``p(u)`` is the pressure solved (with its meniscus set and ``P_inj``) on the radii of
+    ``u``, so each residual costs one pressure solve. The Jacobian is applied matrix-free
+    (finite differences of ``F``: the pressure's response to ``u`` included); the
+    preconditioner is the solid's Jacobian at fixed pressure, which misses only that
+    response. Made on first use: runs whose loops converge never pay for it.
+
+    Parameters
+    ----------
+    sim : Simulation
+        The simulation whose pressure, mechanics and radii it moves.
+    """
+
+    #: Force tolerance (units of ``F(h0)``): below what changes a radius by couple_rtol.
+    ATOL = 1e-9
+    MAX_IT = 50
+
+    def __init__(self, sim):
+        self.sim = sim
+        mech = sim.mech
+        self.F = mech.u.duplicate()
+        self.X = mech.u.duplicate()
+        self.snes = PETSc.SNES().create(comm=mech.u.getComm())
+        self.snes.setOptionsPrefix("couple_")
+        self.snes.setFunction(self._residual, self.F)
+        self.snes.setJacobian(self._jacobian, mech.J, mech.P)
+        self.snes.setTolerances(rtol=1e-10, atol=self.ATOL * mech.F0, max_it=self.MAX_IT)
+        lat = sim.lat
+        small = lat.Nx * lat.Ny <= DIRECT_MAX_PORES
+        pc = ("cholesky" if lat.mpi.size == 1 else "redundant") if small else "gamg"
+        defaults = {"snes_mf_operator": "", "ksp_type": "gmres", "pc_type": pc}
+        if pc == "redundant":
+            defaults["redundant_pc_type"] = "cholesky"
+        with_defaults(self.snes, "couple_", defaults)
+        self.result = None
+        self.its_total = self.solves = self.set_changes = 0
+
+    def _residual(self, snes, X, F):
+        sim, mech = self.sim, self.sim.mech
+        r = mech.try_radii(sim.r0, X.getArray(readonly=True))
+        if r is None:
+            # a trial past a physical limit (a spring contracted past 2a): tell the line
+            # search this is no place to go (a residual it will reject), on every rank
+            F.set(1e10 * mech.F0)
+            return
+        sim.set_radii(r)
+        sim.pressure.set_radii(sim.r_vec)
+        before = sim.pressure.active.copy()
+        res = sim.pressure.solve(sim.P_inj, sim.percolated)
+        self.set_changes += sim.lat.mpi.allreduce(
+            bool((sim.pressure.active != before).any()), op=MPI.LOR)
+        sim.P_inj, self.result = res.P_inj, res
+        mech.set_pressure(sim.lat.pore_values_ghosts(res.p, box=True))
+        mech.residual_at(X, F)
+
+    def _jacobian(self, snes, X, J, P):
+        self.sim.mech.jacobian_at(X)
+        if J != P:
+            J.assemble()
+
+    def solve(self):
+        """Solve from the solid's current displacement; on success the simulation's radii,
+        contacts and solid are at the coupled equilibrium.
+
+        Returns
+        -------
+        res : PressureResult
+            The pressure solved on the final radii.
+        its : int
+            Newton iterations.
+
+        Raises
+        ------
+        ConvergenceError
+            With the converged reason and the iteration counts.
+        """
+        sim, mech = self.sim, self.sim.mech
+        mech.u.copy(self.X)
+        self.set_changes = 0
+        self.snes.solve(None, self.X)
+        reason, its = self.snes.getConvergedReason(), self.snes.getIterationNumber()
+        self.its_total += its
+        self.solves += 1
+        mech.refresh_preconditioner()  # its matrices now hold this solve's last Jacobian
+        if reason <= 0:
+            # A set that changes between residuals makes F discontinuous: say so, it is
+            # what stops Newton where the menisci move with the deformation they cause.
+            raise ConvergenceError(
+                "coupled Newton (couple_ SNES)", reason, its,
+                f"|F| = {self.snes.getFunctionNorm():.3e} N (F(h0) = {mech.F0:.3e} N), "
+                f"linear its {self.snes.getLinearSolveIterations()}, meniscus set changed "
+                f"in {self.set_changes} of its pressure solves")
+        # the state of the final iterate: its pressure, then the solid there
+        self._residual(None, self.X, self.F)
+        self.X.copy(mech.u)
+        r, sim.h = mech.radii(sim.r0)
+        sim.set_radii(r)
+        return self.result, its
+
+    def destroy(self):
+        """Free the PETSc objects."""
+        for obj in (self.snes, self.F, self.X):
+            obj.destroy()

@@ -393,6 +393,18 @@ class MechanicsProblem:
                 f"{self.snes.getLinearSolveIterations()}; {where}")
         return its
 
+    def residual_at(self, X, F):
+        """The force balance at displacement ``X`` under the current pore pressure into
+        ``F`` (for the coupled Newton of :mod:`.coupling`)."""
+        self._residual(None, X, F)
+
+    def jacobian_at(self, X):
+        """The solid's Jacobian at ``X`` into ``self.J`` and (always) ``self.P``, for a
+        solver other than this one's SNES (the coupled Newton's preconditioner)."""
+        self._need_setup = True  # fills P too, and rebuilds this SNES's factor after
+        self._jacobian(None, X, self.J, self.P)
+        self._need_setup = True
+
     def refresh_preconditioner(self):
         """Build the lagged factor of the Mindlin solid afresh at the next Jacobian (the
         simulation does so where it checkpoints, so that a restart continues exactly); a

@@ -9,7 +9,7 @@ from mpi4py import MPI
 
 from ..model.errors import ConvergenceError, PhysicsError
 from ..model.physics import skeletal_force
-from .coupling import Anderson
+from .coupling import Anderson, CoupledNewton
 from .lattice import Lattice, grid_view, initial_radii
 from .mechanics import MechanicsProblem
 from .pressure import FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED, PressureProblem
@@ -30,6 +30,12 @@ PC_REFRESH_STEPS = 10
 #: Fill times within this relative distance of the step's count as simultaneous (ties of
 #: symmetric or homogeneous networks fill together, whatever the rank count).
 FILL_TIE = 1e-9
+
+#: A coupling loop whose radii still change by more than ``OSCILLATING`` rbar an iteration
+#: after this many iterations (since the last cut) is relaxed by half, down to
+#: ``RELAX_MIN`` (model note 13); one that converges never is.
+RELAX_EVERY = 10
+RELAX_MIN = 1.0 / 16.0
 
 
 def predicted_change(change, dp_before, dp_now):
@@ -66,6 +72,8 @@ class RunRecord:
     percolation: dict = field(default_factory=dict)
     couple_maxed: int = 0
     couple_unmixed: int = 0
+    couple_relaxed: int = 0  # steps whose loop had to relax (model note 13)
+    couple_newton: int = 0  # steps solved by the coupled Newton (model note 13)
 
 
 class Simulation:
@@ -107,6 +115,7 @@ class Simulation:
         self.V_out = 0.0
         self.percolated = False
         self.destroyed = False
+        self._coupled = None  # the coupled Newton, made on first use
         self.record = RunRecord()
         self.wall0 = time.perf_counter()
         self._wall_before = 0.0
@@ -173,9 +182,11 @@ class Simulation:
         ksp = snes = 0
         p_last = dp_last = change = None
         accel = x = g_eq = None
+        omega, cut = 1.0, 0  # relaxation of the loop and the iteration it was last cut at
+        if self.mech is not None:
+            x = self.mech.u.getArray(readonly=True).copy()  # the iterate the radii are of
         if cfg.couple_anderson and self.mech is not None:
             accel = Anderson(cfg.couple_anderson, mpi)
-            x = self.mech.u.getArray(readonly=True).copy()  # the iterate the radii are of
         for k in range(1, cfg.couple_max_it + 1):
             self.pressure.set_radii(self.r_vec)
             res = self.pressure.solve(self.P_inj, self.percolated)
@@ -186,7 +197,7 @@ class Simulation:
             set_changed = mpi.allreduce(bool((self.pressure.active != prev).any()), op=MPI.LOR)
             prev = self.pressure.active.copy()
             dp = None
-            if p_last is not None and accel is None:
+            if p_last is not None and accel is None and omega == 1.0:
                 dp = mpi.allreduce(float(np.max(np.abs(res.p - p_last), initial=0.0)),
                                    op=MPI.MAX)
                 if (cfg.couple_extrapolate and not set_changed and dp_last is not None
@@ -212,14 +223,54 @@ class Simulation:
             self.set_radii(r_new)
             if change < cfg.couple_rtol and not set_changed:
                 return res, k, ksp, snes
-            if accel is not None and k < cfg.couple_max_it:
-                x, g_eq = self._mix(accel, x)
+            stuck = change > self.mech.OSCILLATING and k - cut >= RELAX_EVERY
+            if stuck and cfg.couple_newton and omega <= RELAX_MIN:
+                break  # relaxed as far as it goes and still oscillating: Newton below
+            if (cfg.couple_relax and stuck and omega > RELAX_MIN):
+                # Still far from a fixed point after RELAX_EVERY iterations: the loop
+                # overshoots (each pressure field opens the solid so far that the next undoes
+                # it). Relax it, x -> x + omega (G(x) - x), mixing the relaxed map if mixing
+                # (model note 13): the fixed point is the same, only the path to it changes.
+                if omega == 1.0:
+                    self.record.couple_relaxed += 1
+                omega, cut = omega / 2.0, k
+                if accel is not None:
+                    accel.reset()
+            if (accel is not None or omega < 1.0) and k < cfg.couple_max_it:
+                x, g_eq = self._mix(accel, x, omega)
+            else:
+                x = self.mech.u.getArray(readonly=True).copy()
+        newton = ""
+        if cfg.couple_newton:
+            # The coupled equilibrium the loop cannot reach (README model note 13).
+            if self._coupled is None:
+                self._coupled = CoupledNewton(self)
+            try:
+                res, its = self._coupled.solve()
+            except ConvergenceError as exc:
+                newton = f"; the coupled Newton did not converge either ({exc})"
+                if self._coupled.set_changes:
+                    newton += (": the menisci move with the deformation they cause (the "
+                               "throats the pressure opens change which menisci advance, "
+                               "and that changes the pressure), so no meniscus set was "
+                               "found that is in equilibrium with its own displacement "
+                               "(README model note 13)")
+                r, self.h = self.mech.radii(self.r0)  # back to the solid's last equilibrium
+                self.set_radii(r)
+                self.pressure.set_radii(self.r_vec)
+                res = self.pressure.solve(self.P_inj, self.percolated)
+                self.P_inj = res.P_inj
+            else:
+                self.record.couple_newton += 1
+                return res, k + its, ksp, snes
         self.record.couple_maxed += 1
         # A loop that cycles on a node no spring holds would only go on from a state that is
         # no equilibrium: stop and say why (README model note 12).
         why = self.mech.cycle_diagnosis(u_before, change)
         if why:
-            raise PhysicsError(f"step {self.step}: the coupling loop cannot converge: {why}")
+            relaxed = f" (relaxed down to {omega:g})" if omega < 1.0 else ""
+            raise PhysicsError(f"step {self.step}: the coupling loop cannot converge"
+                               f"{relaxed}: {why}{newton}")
         if mpi.rank == 0:
             hint = "" if accel else "; couple_anderson = 10 accelerates a slow loop"
             warnings.warn(f"step {self.step}: coupling loop hit couple_max_it = "
@@ -227,8 +278,9 @@ class Simulation:
                           stacklevel=2)
         return res, cfg.couple_max_it, ksp, snes
 
-    def _mix(self, accel, x):
-        """The Anderson iterate after ``G(x)``; the next pressure solve sees its radii.
+    def _mix(self, accel, x, omega=1.0):
+        """The Anderson and/or relaxed iterate after ``G(x)``; the next pressure solve sees
+        its radii (``accel`` None: relaxation alone, ``x + omega (G(x) - x)``).
 
         Only the radii move to the mixed displacement: the solver keeps its equilibrium
         ``G(x)`` (its warm start, and the contacts reported), so Newton never starts from an
@@ -243,10 +295,12 @@ class Simulation:
             The equilibrium ``G(x)`` to fall back to, None if ``x`` is not mixed.
         """
         g = self.mech.u.getArray(readonly=True).copy()
-        mixed = accel.step(x, g)
+        target = g if omega == 1.0 else x + omega * (g - x)
+        mixed = target if accel is None else accel.step(x, target)
         r = self.mech.try_radii(self.r0, mixed)
         if r is None:
-            accel.reset()
+            if accel is not None:
+                accel.reset()
             return g, None
         self.set_radii(r)
         return mixed, g
@@ -254,7 +308,8 @@ class Simulation:
     def _unmix(self, accel, g):
         """Restore the equilibrium ``g`` and its radii after a failed mixed iterate."""
         self.record.couple_unmixed += 1
-        accel.reset()
+        if accel is not None:
+            accel.reset()
         self.mech.u.setArray(g)
         r, self.h = self.mech.radii(self.r0)
         self.set_radii(r)
@@ -487,7 +542,8 @@ class Simulation:
             u_max=float(ser["u_max"].max(initial=0.0)),
             n_open_max=int(ser["n_open"].max(initial=0)),
             volume_error_max=float(ser["volume_error"].max(initial=0.0)),
-            couple_maxed=rec.couple_maxed,
+            couple_maxed=rec.couple_maxed, couple_relaxed=rec.couple_relaxed,
+            couple_newton=rec.couple_newton,
             wall_s=self._wall_total(), ranks=self.lat.mpi.size,
         )
 
@@ -502,7 +558,9 @@ class Simulation:
         perc = {f"perc_{k}": v for k, v in self.record.percolation.items()}
         scalars = dict(t=self.t, step=self.step, P_inj=self.P_inj, V_out=self.V_out,
                        percolated=self.percolated, next_snapshot=self._next_snapshot,
-                       couple_maxed=self.record.couple_maxed, wall_before=self._wall_total(),
+                       couple_maxed=self.record.couple_maxed,
+                       couple_relaxed=self.record.couple_relaxed,
+                       couple_newton=self.record.couple_newton, wall_before=self._wall_total(),
                        **perc)
         own = (lat.nx, lat.ny)
         fields = dict(
@@ -540,6 +598,8 @@ class Simulation:
             self._next_snapshot = float(a["next_snapshot"])
             self._wall_before = float(a["wall_before"])
             self.record.couple_maxed = int(a["couple_maxed"])
+            self.record.couple_relaxed = int(a.get("couple_relaxed", 0))  # older files: 0
+            self.record.couple_newton = int(a.get("couple_newton", 0))
             self.record.percolation = {k[5:]: (int(v) if k == "perc_step" else float(v))
                                        for k, v in a.items() if k.startswith("perc_")}
             self.kind[...] = io.read(f, "checkpoint/kind", "pore")
@@ -585,6 +645,8 @@ class Simulation:
     def destroy(self):
         """Free the PETSc objects (collective); the fields of the solid are gone after."""
         self.destroyed = True
+        if self._coupled is not None:
+            self._coupled.destroy()
         self.pressure.destroy()
         if self.mech is not None:
             self.mech.destroy()

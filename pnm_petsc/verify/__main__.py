@@ -3,9 +3,11 @@
 Runs the checks in groups (``GROUPS``: the runs of a group's checks share one farm over
 the ranks, so a short check's idle tail is filled; then rank 0 evaluates each check),
 rewriting ``DIR/REPORT.md``, ``DIR/results.json`` and ``DIR/figures/`` after every check,
-so an interrupted run keeps what it finished. PETSc options (single dash) are
-passed on to PETSc. Exit status: 0 when the report is written (failing checks are
-findings, written into it), 1 with ``--strict`` if some check fails, 2 bad input.
+so an interrupted run keeps what it finished. With ``--only`` the checks not named stay in
+the report as the last run of the same mode left them, marked with its commit and date.
+PETSc options (single dash) are passed on to PETSc. Exit status: 0 when the report is
+written (failing checks are findings, written into it), 1 with ``--strict`` if some check
+fails, 2 bad input.
 """
 
 import argparse
@@ -17,7 +19,7 @@ import time
 import traceback
 
 from ..running.entry import collective_main, split_petsc_args
-from .report import CheckResult, write_report
+from .report import CheckResult, kept_checks, write_report
 from .sizes import ESTIMATE_MIN, sizes
 
 CHECKS = ("ip", "fingering", "regimes", "publication", "lab", "conservation", "steprule")
@@ -48,13 +50,17 @@ def parse(argv):
     return args, petsc
 
 
+def _mode(args):
+    return "quick (reduced sizes: a test of the machinery, not the verification)" \
+        if args.quick else "full"
+
+
 def _meta(args, world, wall):
     from petsc4py import PETSc
 
     from ..running.provenance import _git_commit, now
 
-    mode = "quick (reduced sizes: a test of the machinery, not the verification)" \
-        if args.quick else "full"
+    mode = _mode(args)
     return dict(title="pnm_petsc verification and validation report (issue #8)", mode=mode,
                 ranks=world.size, commit=_git_commit()[:12], date=now(), wall_s=wall,
                 petsc_options=" ".join(f"-{k} {v}".rstrip() for k, v in
@@ -84,6 +90,9 @@ def run(args):
     world.Barrier()
     t_start, done, volume, extra = time.perf_counter(), [], [], {}
     table = sizes(args.quick)
+    # with --only, the other checks of the report already in --out stay in it (marked)
+    kept, kept_extra = kept_checks(args.out, args.checks, _mode(args)) if root and set(
+        args.checks) != set(CHECKS) else ([], {})
     for group in GROUPS:
         names = [c for c in group if c in args.checks]
         if not names:
@@ -107,8 +116,10 @@ def run(args):
                             volume, extra)
             chk.wall_s = time.perf_counter() - t0
             done.append(chk)
-            md, _ = write_report(args.out, sorted(done, key=lambda c: CHECKS.index(c.name)),
-                                 _meta(args, world, time.perf_counter() - t_start), extra)
+            md, _ = write_report(args.out, sorted(done + kept,
+                                                  key=lambda c: CHECKS.index(c.name)),
+                                 _meta(args, world, time.perf_counter() - t_start),
+                                 {**kept_extra, **extra})
             print(f"[verify] check {name}: {'PASS' if chk.passed else 'FAIL'} "
                   f"({chk.wall_s:.1f} s into its group); report {md}", flush=True)
         world.Barrier()

@@ -8,11 +8,13 @@ files. A check passes when it has criteria and every PASS/FAIL criterion passes.
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Criterion", "CheckResult", "write_report", "md_table", "cell", "fmt", "to_jsonable"]
+__all__ = ["Criterion", "CheckResult", "write_report", "kept_checks", "md_table", "cell", "fmt",
+           "to_jsonable"]
 
 
 @dataclass
@@ -41,6 +43,11 @@ class CheckResult:
     setup: str = ""
     wall_s: float = float("nan")
     error: str = ""
+    #: set on a check kept from an earlier report (``--only``): its section as it was, and
+    #: the commit and date of the run that made it
+    kept: str = ""
+    commit: str = ""
+    date: str = ""
 
     def add(self, label, criterion, measured, passed):
         """Append a :class:`Criterion` (``passed`` None: INFO) and return it."""
@@ -124,6 +131,9 @@ def _summary_line(k, chk):
 
 def _section(k, chk):
     out = [f"## {k}. {chk.title}: {_word(chk.passed)}", ""]
+    if chk.kept:
+        return out + [f"*Not re-run: kept from the report of commit `{chk.commit}`, "
+                      f"{chk.date}.*", "", chk.kept.strip(), ""]
     if chk.setup:
         out += [f"*Set-up:* {chk.setup}", ""]
     if chk.error:
@@ -169,6 +179,11 @@ def write_report(out_dir, checks, meta, extra=None):
                 else "") + f". **{n_pass} of {len(checks)} checks pass.**", ""]
     for note in meta.get("notes", []):
         lines += [note, ""]
+    kept = [c for c in checks if c.kept]
+    if kept:
+        lines += ["Not re-run in this invocation (`--only`), kept from earlier reports: " +
+                  ", ".join(f"{c.name} (commit `{c.commit}`, {c.date})" for c in kept) + ".",
+                  ""]
     lines += ["| # | check | result | criteria → measured (✗: not met) | wall (min) |",
               "|---|---|---|---|---|"]
     lines += [_summary_line(k, c) for k, c in enumerate(checks, 1)]
@@ -180,7 +195,9 @@ def write_report(out_dir, checks, meta, extra=None):
         fh.write("\n".join(lines))
     data = dict(meta=meta, checks={
         c.name: dict(title=c.title, passed=c.passed, wall_s=c.wall_s, error=c.error,
-                     setup=c.setup, numbers=c.numbers,
+                     setup=c.setup, numbers=c.numbers, kept=bool(c.kept),
+                     commit=c.commit or meta.get("commit", ""),
+                     date=c.date or meta.get("date", ""),
                      criteria=[dict(label=x.label, criterion=x.criterion, measured=x.measured,
                                     passed=x.passed) for x in c.criteria])
         for c in checks}, **(extra or {}))
@@ -188,3 +205,56 @@ def write_report(out_dir, checks, meta, extra=None):
     with open(js, "w") as fh:
         json.dump(to_jsonable(data), fh, indent=1, allow_nan=False)
     return md, js
+
+
+def kept_checks(out_dir, rerun, mode=None):
+    """The checks of the report in ``out_dir`` that are not in ``rerun``, to keep.
+
+    Each comes back as a :class:`CheckResult` with its criteria, numbers and wall time from
+    ``results.json`` and its section of ``REPORT.md`` verbatim (:attr:`CheckResult.kept`),
+    so ``--only`` re-runs some checks and the report keeps the others, marked with the
+    commit and date they were run at. Returns ``([], {})`` when there is no report or
+    its mode is not ``mode`` (a quick report is no part of a full one); also the
+    top-level extras of ``results.json`` (``fill_batch``).
+    """
+    js, md = os.path.join(out_dir, "results.json"), os.path.join(out_dir, "REPORT.md")
+    if not (os.path.exists(js) and os.path.exists(md)):
+        return [], {}
+    with open(js) as fh:
+        data = json.load(fh)
+    with open(md) as fh:
+        sections = _sections(fh.read())
+    meta, out = data.get("meta", {}), []
+    if mode is not None and meta.get("mode") != mode:
+        return [], {}
+    for name, c in data.get("checks", {}).items():
+        if name in rerun or c.get("title") not in sections:
+            continue
+        chk = CheckResult(name, c["title"], setup=c.get("setup", ""),
+                          numbers=c.get("numbers", {}), error=c.get("error", ""),
+                          kept=sections[c["title"]],
+                          commit=c.get("commit") or meta.get("commit", "?"),
+                          date=c.get("date") or meta.get("date", "?"))
+        chk.wall_s = float("nan") if c.get("wall_s") is None else c["wall_s"]
+        chk.criteria = [Criterion(x["label"], x["criterion"], x["measured"], x["passed"])
+                        for x in c.get("criteria", [])]
+        out.append(chk)
+    extra = {k: v for k, v in data.items() if k not in ("meta", "checks")}
+    return out, extra
+
+
+def _sections(text):
+    """``{title: body}`` of the numbered ``## k. title: RESULT`` sections of a report
+    (a kept section's own "not re-run" line dropped: it is written again)."""
+    out, title, body = {}, None, []
+    for line in text.splitlines():
+        m = re.match(r"## \d+\. (.*): (\*\*PASS\*\*|\*\*FAIL\*\*|INFO)$", line)
+        if m:
+            if title is not None:
+                out[title] = "\n".join(body)
+            title, body = m.group(1), []
+        elif title is not None and not line.startswith("*Not re-run: kept from"):
+            body.append(line)
+    if title is not None:
+        out[title] = "\n".join(body)
+    return out
