@@ -383,7 +383,7 @@ def test_docs_examples_run_on_one_rank(tmp_path):
     proc = _python("\n\n".join(blocks), str(tmp_path))
     assert "lam | lam must be in [0, 1), got 1.2" in proc.stdout
     assert "['Nx=12', 'Ny=12', 'E_star=50000.0', 'name=\"soft\"']" in proc.stdout
-    assert "<Result 'small' 12 x 12, complete, 10 snapshots>" in proc.stdout
+    assert "<Result 'small' 12 x 12, complete, 11 snapshots>" in proc.stdout
     for f in ("pressure.png", "compare.png", "p_inj.png", "soft.toml", "runs/soft.h5"):
         assert os.path.getsize(tmp_path / f) > 0, f
 

@@ -151,10 +151,17 @@ def test_snes_options_prefix_and_failure_is_loud():
         from pnm_petsc.model.errors import ConvergenceError
 
         with pytest.raises(ConvergenceError, match="mechanics SNES.*reason -?\\d+"):
-            run(Nx=8, Ny=8)
+            run(Nx=8, Ny=8, couple_newton=False)  # (with it, the coupled Newton takes over)
+        # A solid that cannot balance the loop's pressure hands the step to the coupled
+        # Newton (its own SNES, prefix couple_), which finds the loop's equilibrium.
+        sim, summary, ser = run(Nx=8, Ny=8)
     finally:
         opts.delValue("mech_snes_max_it")
         opts.delValue("mech_snes_rtol")
+    ref, ref_summary, ref_ser = run(Nx=8, Ny=8)
+    assert summary["couple_newton"] == summary["steps"] == ref_summary["steps"]
+    np.testing.assert_array_equal(sim.kind, ref.kind)
+    np.testing.assert_allclose(ser["P_inj"], ref_ser["P_inj"], rtol=1e-6)
 
 
 def test_past_percolation_the_outlet_can_take_the_whole_flow():

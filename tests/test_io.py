@@ -12,9 +12,10 @@ from conftest import ROOT, run_cli
 from pnm_petsc.post.info import print_info
 from pnm_petsc.post.reader import RunFile, RunFileError, Snapshot
 
-# Past percolation (so 'percolation' and 'end' differ), with a few Haines jumps recorded.
+# Past percolation (so 'percolation' and 'end' differ), with a few Haines jumps recorded
+# (one pore a step: the default window smooths these small P_inj falls away at this rate).
 CASE = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--set",
-        "haines_drop=0.001", "--set", "stop=pv:0.6", "--progress", "0"]
+        "haines_drop=0.001", "--set", "stop=pv:0.6", "--set", "fill_tol=0", "--progress", "0"]
 # Solver diagnostics: legitimately differ with the rank count (another preconditioner).
 DIAGNOSTICS = {"ksp_its", "snes_its", "coupling_its", "flux_error", "volume_error"}
 RANK_DEPENDENT_SUMMARY = {"wall_s", "write_s", "ranks", "volume_error_max"}

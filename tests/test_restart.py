@@ -12,7 +12,9 @@ import pytest
 from conftest import MPI_ENV, ROOT, interrupt_run, run_cli
 
 CASE = ["run", "runs/cases/small.toml", "--set", "Nx=24", "--set", "Ny=24", "--set", "lam=0.4",
-        "--set", "seed=9", "--set", "snapshot_pv=0.1", "--set", "checkpoint_every_s=0"]
+        "--set", "seed=9", "--set", "snapshot_pv=0.1", "--set", "checkpoint_every_s=0",
+        # one pore a step: long enough for the signals to arrive mid-run
+        "--set", "fill_tol=0"]
 SKIP_SERIES = ("ksp_its", "snes_its")  # solver work differs between rank counts
 
 
@@ -243,12 +245,12 @@ def test_a_full_disk_mid_run_fails_cleanly_with_the_last_checkpoint_intact(tmp_p
         assert proc.poll() is None, f"the run ended first: {proc.stderr.read()}"
         # Now the disk fills up (another job, say).
         filler = mnt / "filler"
-        with open(filler, "wb") as fh:
-            try:
+        try:
+            with open(filler, "wb") as fh:
                 while True:
                     fh.write(b"\0" * 65536)
-            except OSError:
-                pass
+        except OSError:
+            pass  # full (the run may have filled the last blocks itself, on a fast run)
         _, stderr = proc.communicate(timeout=300)
         assert proc.returncode != 0
         assert "No space left on device" in stderr
@@ -256,7 +258,7 @@ def test_a_full_disk_mid_run_fails_cleanly_with_the_last_checkpoint_intact(tmp_p
             assert f["summary"].attrs["status"] == "checkpoint"
             step = int(f["checkpoint"].attrs["step"])
         assert step > 0
-        filler.unlink()
+        filler.unlink(missing_ok=True)
         for leftover in mnt.glob("run.h5.*"):
             leftover.unlink()
         run_cli(["--restart", str(out), "--progress", "0"])

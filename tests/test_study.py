@@ -21,6 +21,7 @@ study_seed = 3
 Nx = 10
 Ny = 10
 snapshot_pv = 0
+fill_tol = 0  # one pore a step: long enough to be checkpointed at step 20
 [grid]
 E_star = [{bad}500e3, 5e6]
 """
@@ -97,7 +98,8 @@ def test_resume_skips_complete_runs_and_continues_checkpointed_ones(tmp_path):
     env = dict(os.environ, **MPI_ENV, PYTHONPATH=ROOT, PNM_PETSC_SIGNAL_AT_STEP="12")
     cmd = [sys.executable, "-m", "pnm_petsc", "run", "runs/cases/small.toml", "--set",
            "Nx=10", "--set", "Ny=10", "--set", "snapshot_pv=0", "--set", "E_star=5e6",
-           "--set", f"seed={run.seed}", "--set", f"name={run.run_id}", "--progress", "0",
+           "--set", f"seed={run.seed}", "--set", f"name={run.run_id}", "--set", "fill_tol=0",
+           "--progress", "0",
            "--out", files[run.run_id]]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 4, proc.stderr

@@ -16,7 +16,7 @@ from pnm_petsc.post.xdmf import mesh_path, quad_topology, write_xdmf, xdmf_main
 
 # Past percolation, stopping at PV 0.6: the 'end' snapshot repeats 'pv0.6' (same step).
 CASE = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--set",
-        "stop=pv:0.6", "--progress", "0"]
+        "stop=pv:0.6", "--set", "fill_tol=0", "--progress", "0"]
 Nx, Ny = 12, 10
 
 

@@ -23,7 +23,7 @@ PERC_COLOUR = "#333333"
 
 #: Configuration keys that follow from others (ignored when looking for the differing key,
 #: unless nothing else differs).
-DERIVED_KEYS = ("Vp", "dt_max", "k_stab", "name")
+DERIVED_KEYS = ("Vp", "dt_max", "k_stab", "fill_tol", "name")
 #: Units of the configuration keys, for labels.
 KEY_UNITS = {"E_star": "Pa", "E": "Pa", "mu_in": "Pa s", "mu_def": "Pa s", "q": "m³/s",
              "sigma": "N/m", "a": "m", "D": "m", "rbar": "m", "h0": "m", "theta": "rad",

@@ -183,6 +183,7 @@ class Simulation:
         p_last = dp_last = change = None
         accel = x = g_eq = None
         omega, cut = 1.0, 0  # relaxation of the loop and the iteration it was last cut at
+        no_solid = None  # the solid's failure under the last pressures, if that ended it
         if self.mech is not None:
             x = self.mech.u.getArray(readonly=True).copy()  # the iterate the radii are of
         if cfg.couple_anderson and self.mech is not None:
@@ -210,7 +211,13 @@ class Simulation:
             u_before = self.mech.u.getArray(readonly=True).copy()  # for cycle_diagnosis
             try:
                 snes += self.mech.solve()
-            except ConvergenceError:
+            except ConvergenceError as exc:
+                if g_eq is None and cfg.couple_newton:
+                    # No equilibrium of the solid under these pressures (a particle both of
+                    # whose contacts on an axis are open): the coupled one may still exist.
+                    self.mech.u.setArray(u_before)
+                    no_solid = exc
+                    break
                 if g_eq is None:
                     raise
                 # Pressures on mixed radii the solid cannot balance: back to the last
@@ -263,6 +270,9 @@ class Simulation:
             else:
                 self.record.couple_newton += 1
                 return res, k + its, ksp, snes
+        if no_solid is not None:
+            raise PhysicsError(f"step {self.step}: the solid has no equilibrium under the "
+                               f"pore pressure ({no_solid}){newton}")
         self.record.couple_maxed += 1
         # A loop that cycles on a node no spring holds would only go on from a state that is
         # no equilibrium: stop and say why (README model note 12).

@@ -51,7 +51,7 @@ QUICK = {
 #: costs about twice an axial one, estimated); conservation fill_batch = 1 on 96 x 96
 #: ~120 s.
 ESTIMATE_MIN = {"ip": 4.5, "fingering": 27, "regimes": 1.5, "publication": 45, "lab": 3,
-                "conservation": 3, "steprule": 30}
+                "conservation": 3, "steprule": 52}
 
 
 def sizes(quick):
