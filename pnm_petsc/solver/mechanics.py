@@ -529,9 +529,10 @@ class MechanicsProblem:
                 H1_[2 * d + 1, k, l]
             flip = (hi0 <= 0 < hi1 and lo1 <= 0 < lo0) or (lo0 <= 0 < lo1 and hi1 <= 0 < hi0)
             weak = min(S0_[idx], S1_[idx]) < self.WEAK * self.K0
-        if idx is not None and (flip or weak):
+        if idx is not None:
             before = self._describe(idx, H0_, S0_, "before the last solve,")
             after = self._describe(idx, H1_, S1_, "after it")
+        if idx is not None and (flip or weak):
             text = (f"the last iteration moved {'xy'[idx[0]]} of a node by "
                     f"{val / self.cfg.h0:.3g} h0 ({before}; {after}): it goes from one "
                     f"contact of that axis to the other across an open gap, pushed by the "
@@ -541,8 +542,6 @@ class MechanicsProblem:
                     f"have it float in the gap with zero net pressure force, which no "
                     f"spring resists)")
         elif idx is not None and change > self.OSCILLATING:
-            before = self._describe(idx, H0_, S0_, "before the last solve,")
-            after = self._describe(idx, H1_, S1_, "after it")
             text = (f"the radii still change by {change:.3g} rbar an iteration (largest move "
                     f"{val / self.cfg.h0:.3g} h0, {before}; {after}): the loop oscillates "
                     f"instead of converging, each pressure field opening the solid so far "

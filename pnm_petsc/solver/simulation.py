@@ -184,8 +184,6 @@ class Simulation:
         accel = x = g_eq = None
         omega, cut = 1.0, 0  # relaxation of the loop and the iteration it was last cut at
         no_solid = None  # the solid's failure under the last pressures, if that ended it
-        if self.mech is not None:
-            x = self.mech.u.getArray(readonly=True).copy()  # the iterate the radii are of
         if cfg.couple_anderson and self.mech is not None:
             accel = Anderson(cfg.couple_anderson, mpi)
         for k in range(1, cfg.couple_max_it + 1):
@@ -244,9 +242,11 @@ class Simulation:
                 if accel is not None:
                     accel.reset()
             if (accel is not None or omega < 1.0) and k < cfg.couple_max_it:
-                x, g_eq = self._mix(accel, x, omega)
+                # the iterate the radii are of: the last mixed one, or (plain so far) the
+                # equilibrium the solve started from
+                x, g_eq = self._mix(accel, u_before if x is None else x, omega)
             else:
-                x = self.mech.u.getArray(readonly=True).copy()
+                x = None
         newton = ""
         if cfg.couple_newton:
             # The coupled equilibrium the loop cannot reach (README model note 13).
