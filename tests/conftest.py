@@ -25,7 +25,12 @@ MPI_ENV = {
 
 def run_cli(args, np=None, timeout=300, check=True):
     """Run ``python -m pnm_petsc ARGS`` (under ``mpiexec -n np`` if given)."""
-    cmd = [sys.executable, "-m", "pnm_petsc", *args]
+    return run_python(["-m", "pnm_petsc", *args], np, timeout, check)
+
+
+def run_python(args, np=None, timeout=300, check=True):
+    """Run ``python ARGS`` from the repository root (under ``mpiexec -n np`` if given)."""
+    cmd = [sys.executable, *args]
     if np is not None:
         mpiexec = shutil.which("mpiexec")
         if mpiexec is None:

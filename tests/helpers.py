@@ -8,7 +8,7 @@ import numpy as np
 # The invasion-percolation reference is shared with the verification report.
 from pnm_petsc.verify.ipref import DIRS, invasion_percolation, throat_radius
 
-__all__ = ["DIRS", "invasion_percolation", "net_fluxes", "throat_radius"]
+__all__ = ["DIRS", "floating_row_force", "invasion_percolation", "net_fluxes", "throat_radius"]
 
 
 def net_fluxes(cfg, p, s, invaded, trapped, r_nodes, active=None):
@@ -39,3 +39,16 @@ def net_fluxes(cfg, p, s, invaded, trapped, r_nodes, active=None):
                 elif np.isfinite(g):
                     net[i, j] += g * (p[i, j] - p[ni, nj])
     return net
+
+
+def floating_row_force(lat, F0, seed):
+    """Node forces ``(2, nnx, nny)`` on this rank's nodes of an 8 x 4 lattice: row j = 2
+    pulled apart hard at both ends (50 F0), random pushes (up to 3 F0) inside, so that
+    segments of nodes no contact holds appear during Newton (the energy line search's case).
+    """
+    rng = np.random.default_rng(seed)
+    G = np.zeros((2, lat.Nx + 1, lat.Ny + 1))
+    G[0, 1, 2], G[0, 7, 2] = -50.0 * F0, 50.0 * F0
+    G[0, 2:7, 2] = rng.uniform(-3.0, 3.0, 5) * F0
+    G[1, 1:8, 1:3] = rng.uniform(-3.0, 3.0, (7, 2)) * F0
+    return G[:, lat.NI, lat.NJ]

@@ -1,5 +1,6 @@
 """Coupling and time stepping: sections 7-9 of MODEL.md on small networks."""
 
+import re
 import warnings
 
 import numpy as np
@@ -143,6 +144,67 @@ def test_coupled_newton_reaches_the_loops_equilibrium():
     assert np.max(np.abs(s_newton.r - s_loop.r)) <= 1e-5 * s_loop.cfg.rbar
 
 
+def test_continuation_lands_where_the_loop_does(monkeypatch):
+    # Every step to the coupled Newton (couple_max_it = 1), and its direct attempt made to
+    # fail: each step goes on by continuation from the step's start (model note 13), from
+    # the force the solid balanced there to the step's, and must find the state the
+    # converged staggered loop finds.
+    from pnm_petsc.model.errors import ConvergenceError
+    from pnm_petsc.solver.coupling import CoupledNewton
+
+    s_loop, sum_loop, ser_loop = run(Nx=8, Ny=8)
+    orig_solve, orig_newton = CoupledNewton.solve, CoupledNewton._newton
+    lams = []
+
+    def solve(self, u_start, f_start, u_loop=None):
+        self._failing = 2  # both direct attempts
+        return orig_solve(self, u_start, f_start, u_loop)
+
+    def newton(self, lam, max_it=None):
+        if self._failing:
+            self._failing -= 1
+            raise ConvergenceError("coupled Newton (couple_ SNES)", -5, 0, "made to fail")
+        lams.append(lam)
+        return orig_newton(self, lam, max_it)
+
+    monkeypatch.setattr(CoupledNewton, "solve", solve)
+    monkeypatch.setattr(CoupledNewton, "_newton", newton)
+    s_c, sum_c, ser_c = run(Nx=8, Ny=8, couple_max_it=1)
+    assert sum_c["couple_newton"] == sum_c["steps"] == sum_loop["steps"]
+    assert s_c._coupled.continued == sum_c["steps"]
+    assert 0.0 < min(lams) < 1.0 and lams.count(1.0) >= sum_c["steps"]
+    np.testing.assert_array_equal(s_c.kind, s_loop.kind)
+    np.testing.assert_allclose(ser_c["P_inj"], ser_loop["P_inj"], rtol=1e-6)
+    np.testing.assert_allclose(ser_c["u_max"], ser_loop["u_max"], rtol=1e-5)
+    assert np.max(np.abs(s_c.r - s_loop.r)) <= 1e-5 * s_loop.cfg.rbar
+
+
+def test_a_stop_says_where_the_equilibrium_path_ends():
+    # E* = 12 kPa, another disorder: at step 7 neither the loop nor a direct Newton
+    # converges, and the continuation from the step's start stops short of the step's
+    # load. The message says how far it got and which contact was about to
+    # open; the state it reached is an equilibrium of that fraction of the load (checked
+    # here by recomputing its residual).
+    from pnm_petsc.model.errors import PhysicsError
+
+    sim = Simulation(Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=7, E_star=12e3,
+                                           couple_anderson=10)), PETSc.COMM_WORLD)
+    with pytest.raises(PhysicsError, match=r"equilibria connected to the step's start end "
+                       r"at 0\.\d+ of the way.*the contact that opens first along the path"):
+        sim.run()
+    cn = sim._coupled
+    lam, rates, where = cn.reached
+    assert 0.0 < lam < 1.0 and cn.continued >= 1 and len(rates) >= 1
+    h = float(re.search(r"contacts at h = ([0-9.e+-]+)", where).group(1))
+    assert 0.0 < h < 0.01  # closed, and nearly open (in h0)
+    cn.lam = lam
+    try:
+        cn._residual(None, cn.X, cn.F)
+    finally:
+        cn.lam = 1.0
+    assert cn.F.norm(PETSc.NormType.INFINITY) < 1e-8 * sim.mech.F0
+
+
 def test_snes_options_prefix_and_failure_is_loud():
     opts = PETSc.Options()
     opts.setValue("mech_snes_max_it", 1)
@@ -159,7 +221,10 @@ def test_snes_options_prefix_and_failure_is_loud():
         opts.delValue("mech_snes_max_it")
         opts.delValue("mech_snes_rtol")
     ref, ref_summary, ref_ser = run(Nx=8, Ny=8)
-    assert summary["couple_newton"] == summary["steps"] == ref_summary["steps"]
+    # (a step whose solid the energy line search still balances in its 3 x 1 iterations
+    # stays with the loop)
+    assert summary["steps"] == ref_summary["steps"]
+    assert summary["steps"] - 2 <= summary["couple_newton"] <= summary["steps"]
     np.testing.assert_array_equal(sim.kind, ref.kind)
     np.testing.assert_allclose(ser["P_inj"], ref_ser["P_inj"], rtol=1e-6)
 
@@ -291,8 +356,8 @@ def test_coupled_newton_carries_the_soft_solid_to_percolation():
     newton, balance = sim.__class__, []
 
     def solve_and_check(orig):
-        def wrapped():
-            res, its = orig()
+        def wrapped(*args):
+            res, its = orig(*args)
             cn, mech = sim._coupled, sim.mech
             active = sim.pressure.active.copy()
             cn._residual(None, mech.u, cn.F)

@@ -13,12 +13,13 @@ import types
 import numpy as np
 import petsc4py
 import pytest
+from helpers import floating_row_force
 from scipy.optimize import brentq, fsolve
 
 petsc4py.init(sys.argv[:1])  # harmless if already initialised
 from petsc4py import PETSc  # noqa: E402
 
-from pnm_petsc.model.errors import PhysicsError  # noqa: E402
+from pnm_petsc.model.errors import ConvergenceError, PhysicsError  # noqa: E402
 from pnm_petsc.solver.lattice import Lattice, grid_view  # noqa: E402
 from pnm_petsc.solver.mechanics import MechanicsProblem  # noqa: E402
 
@@ -307,6 +308,59 @@ def test_opened_contacts_close_when_load_removed(problem):
     np.testing.assert_allclose(h[valid], H0, rtol=1e-10)
     assert np.all(h[valid] > 0.0)
     assert np.max(np.abs(displacements(lat, mech))) <= 1e-10 * H0
+
+
+def test_energy_gradient_is_the_residual(problem):
+    # The line-search objective must be the potential of the residual, open contacts too.
+    lat, mech = problem(6, 5)
+    rng = np.random.default_rng(4)
+    x = mech.u.duplicate()
+    U = grid_view(x.getArray(), 2, lat.nnx, lat.nny)
+    U[...] = rng.uniform(-1.5 * H0, 1.5 * H0, U.shape)  # opens some contacts, squeezes others
+    h = mech.springs(x)
+    assert np.nanmin(h) < 0.0 < np.nanmax(h)
+    mech.force[...] = np.where(mech.fixed, 0.0, rng.uniform(-F0, F0, mech.force.shape))
+    g = x.duplicate()
+    mech.snes.computeFunction(x, g)
+    grad = g.getArray().copy()
+    x0 = x.getArray().copy()
+    fd = np.zeros_like(x0)
+    dx = 1e-7 * H0
+    for c in range(x0.size):
+        for sign in (1.0, -1.0):
+            xp = x0.copy()
+            xp[c] += sign * dx
+            x.setArray(xp)
+            fd[c] += sign * mech._energy(None, x) / (2 * dx)
+    x.destroy()
+    g.destroy()
+    assert np.max(np.abs(fd - grad)) <= 1e-6 * F0
+
+
+def test_energy_line_search_solves_where_backtracking_on_the_force_stalls(problem):
+    lat, mech = problem(8, 4)
+    plain = MechanicsProblem(lat, make_cfg())
+    plain.ENERGY_ATOL = np.inf  # no energy retry: backtracking on |F|, then cp
+    try:
+        plain.force[...] = floating_row_force(lat, F0, 23)
+        if lat.mpi.size == 1:  # the stall is a serial run's path
+            with pytest.raises(ConvergenceError, match="reason -6"):
+                plain.solve()
+    finally:
+        plain.destroy()
+    mech.force[...] = floating_row_force(lat, F0, 23)
+    mech.solve()
+    assert mech.energy_retries == 1
+    assert residual_norm(mech) <= 1e-9 * F0
+    hx = mech.springs()[0]
+    ux = displacements(lat, mech)[0]
+    assert np.sum(hx[:, 2] < 0.0) >= 1  # the pull opened the row
+    # force balance of every free node of the row, from the package's contractions by hand
+    if lat.I.size and lat.mpi.size == 1:
+        for i in range(1, 8):
+            east, west = hertz(hx[i, 2]), hertz(hx[i - 1, 2])
+            assert abs(east - west - mech.force[0, i, 2]) <= 1e-8 * F0
+        assert ux[0, 2] == 0.0 and ux[8, 2] == 0.0
 
 
 # ---------------------------------------------------------------------- 6. radii

@@ -1,9 +1,11 @@
 """Results do not depend on the number of ranks (1, 2 and, oversubscribed, 3)."""
 
+import re
+
 import h5py
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_cli, run_python
 
 # Soft and slow enough that contacts open and defending fluid gets trapped on the way.
 ARGS = ["run", "runs/cases/small.toml", "--set", "Nx=16", "--set", "Ny=14", "--set", "lam=0.4",
@@ -104,3 +106,38 @@ def test_coupled_newton_gives_the_same_answer_on_one_and_two_ranks(tmp_path):
     np.testing.assert_array_equal(f1["t_invaded"] > 0, f2["t_invaded"] > 0)
     np.testing.assert_allclose(ts2["P_inj"], ts1["P_inj"], rtol=1e-7)
     np.testing.assert_allclose(f2["u"], f1["u"], rtol=0, atol=1e-7 * np.abs(f1["u"]).max())
+
+
+@pytest.mark.mpi
+def test_energy_line_search_same_answer_on_two_ranks(tmp_path):
+    # The solid's energy (the line-search objective) is summed over ranks: the floating row
+    # that needs it (test_mechanics) has the same equilibrium on 1 and 2 ranks.
+    out = {}
+    for n in (1, 2):
+        path = tmp_path / f"n{n}.npz"
+        run_python(["tests/mpi_floating_row.py", str(path)], np=n, timeout=120)
+        out[n] = np.load(path)
+    assert out[1]["retries"] >= 1 and out[2]["retries"] >= 1
+    u1, u2 = out[1]["u"], out[2]["u"]
+    np.testing.assert_allclose(u2, u1, rtol=0, atol=1e-9 * np.abs(u1).max())
+
+
+@pytest.mark.mpi
+def test_continuation_stops_at_the_same_place_on_two_ranks(tmp_path):
+    # The soft network of test_coupling's stop (E* = 12 kPa, step 7): the continuation of
+    # the coupled Newton ends at the same fraction of the load, at the same contact.
+    args = ["run", "runs/cases/A.toml", "--set", "Nx=16", "--set", "Ny=16", "--set", "lam=0.3",
+            "--set", "seed=7", "--set", "E_star=12e3", "--set", "couple_anderson=10",
+            "--set", "snapshot_pv=0", "--progress", "0"]
+    where = {}
+    for n in (1, 2):
+        path = tmp_path / f"n{n}.h5"
+        proc = run_cli([*args, "--out", str(path)], np=n, check=False)
+        assert proc.returncode == 3, proc.stderr
+        with h5py.File(path, "r") as f:
+            error = str(f["summary"].attrs["error"])
+        m = re.search(r"step (\d+):.*end at ([0-9.]+) of the way.*opens first along the path "
+                      r"\(([0-9.e+-]+) further\) is on (\w) of node \((\d+), (\d+)\)", error)
+        assert m, error
+        where[n] = m.groups()
+    assert where[1] == where[2]

@@ -196,6 +196,31 @@ def hertz_force_stiffness(h, E_star, a):
     return (2.0 / 3.0) * K * hp, K
 
 
+def hertz_energy(h, E_star, a):
+    """Elastic energy stored in a Hertzian contact, ``W = (8/15) E* sqrt(a/2) h^(5/2)``.
+
+    The integral of :func:`hertz_force_stiffness`'s force over the contraction (0 for open
+    contacts), so that the axial solid's residual is the gradient of the sum of ``W`` minus
+    the work of the pore-pressure forces: the objective of its line search.
+
+    Parameters
+    ----------
+    h : array_like
+        Contraction (m).
+    E_star : float
+        Effective modulus (Pa).
+    a : float
+        Particle radius (m).
+
+    Returns
+    -------
+    ndarray
+        Energy (J).
+    """
+    hp = np.maximum(np.asarray(h, dtype=float), 0.0)
+    return (8.0 / 15.0) * E_star * np.sqrt(0.5 * a) * hp * hp * np.sqrt(hp)
+
+
 def mindlin_ratio(nu):
     """``K_t / K_n = 2 (1 - nu) / (2 - nu)`` of two identical grains (Mindlin, no slip).
 

@@ -116,6 +116,7 @@ class CoupledNewton:
         mech = sim.mech
         self.F = mech.u.duplicate()
         self.X = mech.u.duplicate()
+        self._before = mech.u.duplicate()
         self.snes = PETSc.SNES().create(comm=mech.u.getComm())
         self.snes.setOptionsPrefix("couple_")
         self.snes.setFunction(self._residual, self.F)
@@ -128,8 +129,12 @@ class CoupledNewton:
         if pc == "redundant":
             defaults["redundant_pc_type"] = "cholesky"
         with_defaults(self.snes, "couple_", defaults)
+        self.max_it = self.snes.getTolerances()[3]  # MAX_IT, or -couple_snes_max_it
         self.result = None
         self.its_total = self.solves = self.set_changes = 0
+        self.continued = 0  # solves that went on by continuation
+        self.lam, self.f_start = 1.0, None  # the continuation's load factor and base force
+        self.reached = None  # after a failed continuation: how far it got (see solve)
 
     def _residual(self, snes, X, F):
         sim, mech = self.sim, self.sim.mech
@@ -147,6 +152,10 @@ class CoupledNewton:
             bool((sim.pressure.active != before).any()), op=MPI.LOR)
         sim.P_inj, self.result = res.P_inj, res
         mech.set_pressure(sim.lat.pore_values_ghosts(res.p, box=True))
+        if self.lam < 1.0:
+            # part of the way from the force the solid balanced at the step's start
+            mech.force *= self.lam
+            mech.force += (1.0 - self.lam) * self.f_start
         mech.residual_at(X, F)
 
     def _jacobian(self, snes, X, J, P):
@@ -154,38 +163,86 @@ class CoupledNewton:
         if J != P:
             J.assemble()
 
-    def solve(self):
-        """Solve from the solid's current displacement; on success the simulation's radii,
-        contacts and solid are at the coupled equilibrium.
+    #: Continuation (see :meth:`solve`): first and smallest load increments.
+    LAM_FIRST = 0.25
+    LAM_MIN = 1e-3
+    #: Newton iterations an increment may take (it starts next to its solution).
+    LAM_MAX_IT = 20
+
+    def solve(self, u_start, f_start, u_loop=None):
+        """The coupled equilibrium of the step, from the step's first state.
+
+        Newton goes straight for it first, from where the loop left the solid (``u_loop``)
+        and then from the step's start. If that fails, it is followed by continuation
+        from the equilibrium the step started from: the pore-pressure force is
+        ``(1 - lam) f_start + lam f(p(u))``, so ``u_start`` solves ``lam = 0`` exactly and
+        ``lam = 1`` is the step's problem; each increment starts from the last converged
+        state and is halved when Newton fails, doubled when it succeeds. Should the
+        increment fall below :attr:`LAM_MIN`, the branch of equilibria connected to the
+        step's start ends there (a fold, where the solid would snap, or a switch of
+        contacts or menisci with no equilibrium beyond it): ``self.reached`` then holds
+        ``(lam, |du/dlam| of the last increments, the closed contact that opens first if
+        the last increment's path goes on)`` for the message.
+
+        Parameters
+        ----------
+        u_start : ndarray
+            This rank's block of the displacement at the step's start.
+        f_start : ndarray
+            The pore-pressure force the solid balanced there (``mech.force``).
+        u_loop : ndarray, optional
+            The solid's last equilibrium in the loop (its block), tried first.
 
         Returns
         -------
         res : PressureResult
             The pressure solved on the final radii.
         its : int
-            Newton iterations.
+            Newton iterations (all attempts).
 
         Raises
         ------
         ConvergenceError
-            With the converged reason and the iteration counts.
+            With the converged reason and the iteration counts of the last attempt.
         """
         sim, mech = self.sim, self.sim.mech
-        mech.u.copy(self.X)
-        self.set_changes = 0
-        self.snes.solve(None, self.X)
-        reason, its = self.snes.getConvergedReason(), self.snes.getIterationNumber()
-        self.its_total += its
-        self.solves += 1
-        mech.refresh_preconditioner()  # its matrices now hold this solve's last Jacobian
-        if reason <= 0:
-            # A set that changes between residuals makes F discontinuous: say so, it is
-            # what stops Newton where the menisci move with the deformation they cause.
-            raise ConvergenceError(
-                "coupled Newton (couple_ SNES)", reason, its,
-                f"|F| = {self.snes.getFunctionNorm():.3e} N (F(h0) = {mech.F0:.3e} N), "
-                f"linear its {self.snes.getLinearSolveIterations()}, meniscus set changed "
-                f"in {self.set_changes} of its pressure solves")
+        self.set_changes, self.reached = 0, None
+        self.f_start = f_start
+        its = 0
+        try:
+            same = u_loop is not None and np.array_equal(u_loop, u_start)
+            its += self._direct(None if same else u_loop, u_start)
+        except ConvergenceError as direct:
+            self.continued += 1
+            lam, dlam, good = 0.0, self.LAM_FIRST, u_start.copy()
+            before, step = good, 1.0  # the last accepted increment: from, and its size
+            rates = []
+            while lam < 1.0:
+                target = min(1.0, lam + dlam)
+                self.X.setArray(good)
+                try:
+                    its += self._newton(target, min(self.LAM_MAX_IT, self.max_it))
+                except ConvergenceError as exc:
+                    its += exc.iterations
+                    dlam /= 2.0
+                    if dlam < self.LAM_MIN:
+                        self.X.setArray(good)
+                        self._before.setArray(before)
+                        self.reached = (lam, rates[-3:],
+                                        mech.next_to_open(self.X, self._before, step)[0])
+                        raise ConvergenceError(
+                            direct.solver, direct.reason, its,
+                            f"{direct.detail}; continued from the step's start, the "
+                            f"equilibrium branch ends at lam = {lam:.4g}") from exc
+                    continue
+                now = self.X.getArray(readonly=True)
+                move = sim.lat.mpi.allreduce(float(np.max(np.abs(now - good), initial=0.0)),
+                                             op=MPI.MAX)
+                rates.append(move / (target - lam) / sim.cfg.h0)
+                before, good, step, lam = good, now.copy(), target - lam, target
+                dlam *= 2.0
+        finally:
+            self.lam = 1.0
         # the state of the final iterate: its pressure, then the solid there
         self._residual(None, self.X, self.F)
         self.X.copy(mech.u)
@@ -193,7 +250,39 @@ class CoupledNewton:
         sim.set_radii(r)
         return self.result, its
 
+    def _direct(self, *starts):
+        """Newton at the step's load from each start in turn (None: skipped) until one
+        converges; its iterations, or the last failure."""
+        its, failed = 0, None
+        for u in starts:
+            if u is None:
+                continue
+            self.X.setArray(u)
+            try:
+                return its + self._newton(1.0)
+            except ConvergenceError as exc:
+                its, failed = its + exc.iterations, exc
+        raise ConvergenceError(failed.solver, failed.reason, its, failed.detail)
+
+    def _newton(self, lam, max_it=None):
+        """One Newton solve at load factor ``lam`` from ``self.X``; raise on failure."""
+        mech = self.sim.mech
+        self.lam = lam
+        self.snes.setTolerances(max_it=self.max_it if max_it is None else max_it)
+        self.snes.solve(None, self.X)
+        reason, its = self.snes.getConvergedReason(), self.snes.getIterationNumber()
+        self.its_total += its
+        self.solves += 1
+        mech.refresh_preconditioner()  # its matrices now hold this solve's last Jacobian
+        if reason <= 0:
+            raise ConvergenceError(
+                "coupled Newton (couple_ SNES)", reason, its,
+                f"|F| = {self.snes.getFunctionNorm():.3e} N (F(h0) = {mech.F0:.3e} N), "
+                f"linear its {self.snes.getLinearSolveIterations()}, meniscus set changed "
+                f"in {self.set_changes} of its pressure solves")
+        return its
+
     def destroy(self):
         """Free the PETSc objects."""
-        for obj in (self.snes, self.F, self.X):
+        for obj in (self.snes, self.F, self.X, self._before):
             obj.destroy()

@@ -6,6 +6,7 @@ from petsc4py import PETSc
 
 from ..model.errors import ConvergenceError, PhysicsError
 from ..model.physics import (
+    hertz_energy,
     hertz_force_stiffness,
     mindlin_force,
     radius_from_contraction,
@@ -155,6 +156,7 @@ class MechanicsProblem:
             self.snes.setFromOptions()
         self.its_total = 0
         self.linesearch_retries = 0  # solves finished with the critical-point line search
+        self.energy_retries = 0  # solves finished with backtracking on the energy
         # Lagged preconditioner of the Mindlin solid (see _jacobian_mindlin).
         self.pc_lag_budget = PETSc.Options("mech_").getInt("pc_lag_budget", PC_LAG_BUDGET)
         self._need_setup, self._lin_pending, self._fresh = True, False, True
@@ -265,6 +267,25 @@ class MechanicsProblem:
         R[:, self.fixed] = self.K0 * own[:, self.fixed]
         grid_view(F.getArray(), 2, self.lat.nnx, self.lat.nny)[...] = R
 
+    def _energy(self, snes, X):
+        """The axial solid's potential energy, whose gradient is :meth:`_residual`.
+
+        Each spring once (east and north of its node), measured from ``h0`` with its linear
+        term ``F(h0) (h - h0)`` taken out: that term sums to 0 along every chain fixed at
+        both ends, and without it the energy differences the line search compares (of
+        order ``|F|^2 / K``) would drown in the round-off of ``N W(h0)``.
+        """
+        H, _, _ = self._springs_at(X)
+        cfg = self.cfg
+        w0 = float(hertz_energy(cfg.h0, cfg.E_star, cfg.a))
+        with np.errstate(invalid="ignore"):
+            w = hertz_energy(H[[0, 2]], cfg.E_star, cfg.a) - w0 - self.F0 * (H[[0, 2]] - cfg.h0)
+        U = grid_view(X.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny)
+        free = ~self.fixed
+        e = (float(np.nansum(w)) - float(np.sum(self.force[:, free] * U[:, free]))
+             + 0.5 * self.K0 * float(np.sum(U[:, self.fixed] ** 2)))
+        return self.lat.mpi.allreduce(e)
+
     def _jacobian(self, snes, X, J, P):
         _, _, K = self._springs_at(X)
         if self.mindlin:
@@ -367,6 +388,15 @@ class MechanicsProblem:
             self.snes.solve(None, self.u)
             reason = self.snes.getConvergedReason()
             its += self.snes.getIterationNumber()
+        stalled = (PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH,
+                   PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT)
+        if (reason in stalled and not self.mindlin
+                and self.snes.getFunctionNorm() > self.ENERGY_ATOL * self.F0):
+            # A stall far from equilibrium (nearer, energy differences are round-off and
+            # the critical-point search below takes over).
+            its += self._solve_on_energy()
+            reason = self.snes.getConvergedReason()
+            self.energy_retries += 1
         if reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH:
             # Backtracking on |F| stalls where contacts sit at h ~ 0 (a Hertz stiffness
             # ~ sqrt(h) makes the linear model poor there; on very soft solids). The
@@ -398,6 +428,20 @@ class MechanicsProblem:
         ``F`` (for the coupled Newton of :mod:`.coupling`)."""
         self._residual(None, X, F)
 
+    def balanced_force(self, u):
+        """The node forces ``(2, nnx, nny)`` the springs balance at displacement ``u``
+        (this rank's block): the pore-pressure force under which ``u`` is an equilibrium
+        exactly, whatever force was last set (after a restart none is). For the coupled
+        Newton's continuation, which starts there."""
+        applied = self.force.copy()
+        self.force[...] = 0.0
+        self._trial.setArray(u)
+        self._residual(None, self._trial, self._F)
+        self.force[...] = applied
+        f = grid_view(self._F.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny).copy()
+        f[:, self.fixed] = 0.0
+        return f
+
     def jacobian_at(self, X):
         """The solid's Jacobian at ``X`` into ``self.J`` and (always) ``self.P``, for a
         solver other than this one's SNES (the coupled Newton's preconditioner)."""
@@ -410,6 +454,37 @@ class MechanicsProblem:
         simulation does so where it checkpoints, so that a restart continues exactly); a
         no-op for the axial model, whose factor is built at every Jacobian."""
         self._need_setup = True
+
+    #: Force residual (relative to F(h0)) down to which backtracking on the energy leads,
+    #: before Newton goes on with backtracking on |F| (below it, energy differences are
+    #: round-off).
+    ENERGY_ATOL = 1e-6
+
+    def _solve_on_energy(self):
+        """Newton with backtracking on the energy, from where a solve stalled (axial model).
+
+        The axial solid's residual is the gradient of a convex energy, coercive because
+        every chain is fixed at both ends: its minimum exists under any pore pressure,
+        and Newton's direction (an SPD Jacobian, ``k_stab`` included) descends it. A line
+        search on |F| can stall where a node must cross an open gap (``k_stab`` alone makes
+        the step huge, and |F| does not fall until the node reaches the next contact);
+        one on the energy accepts the fraction of the step that carries the node to that
+        contact. Returns the iterations of both solves.
+        """
+        snes = self.snes
+        tol = snes.getTolerances()
+        snes.setObjective(self._energy)
+        snes.setTolerances(atol=self.ENERGY_ATOL * self.F0)  # max_it: the user's, or 100
+        try:
+            snes.solve(None, self.u)
+            its = snes.getIterationNumber()
+        finally:
+            snes.setObjective(None)
+            snes.setTolerances(rtol=tol[0], atol=tol[1], stol=tol[2], max_it=tol[3])
+        if snes.getConvergedReason() > 0:
+            snes.solve(None, self.u)
+            its += snes.getIterationNumber()
+        return its
 
     def _solve_with_linesearch(self, kind):
         """One more solve from the current displacement with line search ``kind``.
@@ -490,6 +565,32 @@ class MechanicsProblem:
                          "pushes it across the open gap and Newton did not carry it to the "
                          "next contact")
         return self._first(text)
+
+    def next_to_open(self, X, X_before, dlam):
+        """The closed contact that opens first if the path from ``X_before`` to ``X`` (a
+        step ``dlam`` of a continuation) goes on: the smallest ``h / (-dh/dlam)`` over
+        closed, unloading contacts (collective).
+
+        Returns
+        -------
+        text : str
+            Its node and the contacts of that axis (empty if no closed contact unloads).
+        ahead : float
+            How much further along the path it opens (``inf`` if none).
+        """
+        H, S = self._axis_stiffness(X)
+        H_before, _ = self._axis_stiffness(X_before)
+        rate = (H - H_before) / dlam
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ahead = np.where((H > 0.0) & (rate < 0.0), H / -rate, np.inf)
+        # per node and axis, the sooner of its two contacts on that axis
+        per_axis = np.stack([np.minimum(ahead[0], ahead[1]), np.minimum(ahead[2], ahead[3])])
+        val, idx = self._global_argmax(-per_axis)
+        text = ""
+        if idx is not None and np.isfinite(val):
+            text = self._describe(idx, H, S, f"the contact that opens first along the path "
+                                  f"({-val:.2g} further) is on")
+        return self._first(text), -val
 
     #: A coupling loop that still changes the radii by this much (relative to rbar) after
     #: couple_max_it iterations is not converging slowly: it oscillates.

@@ -179,6 +179,8 @@ class Simulation:
         """
         cfg, mpi = self.cfg, self.lat.mpi
         prev = self.pressure.active.copy()
+        if self.mech is not None:  # the step's start: where the coupled Newton sets out
+            u_start = self.mech.u.getArray(readonly=True).copy()
         ksp = snes = 0
         p_last = dp_last = change = None
         accel = x = g_eq = None
@@ -252,11 +254,18 @@ class Simulation:
             # The coupled equilibrium the loop cannot reach (README model note 13).
             if self._coupled is None:
                 self._coupled = CoupledNewton(self)
+            f_loop = self.mech.force.copy()  # what the solid's last equilibrium balances
             try:
-                res, its = self._coupled.solve()
+                # From where the loop left the solid, then from the step's first displacement
+                # (the last step's equilibrium), then by continuation (model note 13).
+                res, its = self._coupled.solve(u_start, self.mech.balanced_force(u_start),
+                                               self.mech.u.getArray(readonly=True).copy())
             except ConvergenceError as exc:
+                self.mech.force[...] = f_loop
                 newton = f"; the coupled Newton did not converge either ({exc})"
-                if self._coupled.set_changes:
+                if self._coupled.reached is not None:
+                    newton += self._branch_end(*self._coupled.reached)
+                elif self._coupled.set_changes:
                     newton += (": the menisci move with the deformation they cause (the "
                                "throats the pressure opens change which menisci advance, "
                                "and that changes the pressure), so no meniscus set was "
@@ -271,8 +280,14 @@ class Simulation:
                 self.record.couple_newton += 1
                 return res, k + its, ksp, snes
         if no_solid is not None:
-            raise PhysicsError(f"step {self.step}: the solid has no equilibrium under the "
-                               f"pore pressure ({no_solid}){newton}")
+            if self.mech.mindlin:
+                what = "the solid found no equilibrium under the pore pressure"
+            else:
+                # the axial solid's energy is convex and coercive: its equilibrium exists
+                what = ("the solid's Newton did not reach its equilibrium under the pore "
+                        "pressure (which exists: the axial solid's energy is convex), even "
+                        "with backtracking on that energy")
+            raise PhysicsError(f"step {self.step}: {what} ({no_solid}){newton}")
         self.record.couple_maxed += 1
         # A loop that cycles on a node no spring holds would only go on from a state that is
         # no equilibrium: stop and say why (README model note 12).
@@ -284,9 +299,26 @@ class Simulation:
         if mpi.rank == 0:
             hint = "" if accel else "; couple_anderson = 10 accelerates a slow loop"
             warnings.warn(f"step {self.step}: coupling loop hit couple_max_it = "
-                          f"{cfg.couple_max_it} (radius change {change:.2e} rbar{hint})",
-                          stacklevel=2)
+                          f"{cfg.couple_max_it} (radius change {change:.2e} rbar{hint})"
+                          f"{newton}", stacklevel=2)
         return res, cfg.couple_max_it, ksp, snes
+
+    @staticmethod
+    def _branch_end(lam, rates, weakest):
+        """Why the continuation of the coupled Newton stopped at ``lam`` (model note 13)."""
+        text = (f": the equilibria connected to the step's start end at {lam:.3g} of the way "
+                f"from the pore-pressure force of the last equilibrium to this step's (Newton "
+                f"finds none within {CoupledNewton.LAM_MIN:g} beyond it")
+        if len(rates) >= 2 and rates[-1] > 1.5 * rates[0]:
+            text += ("; the displacement per unit of the way grew over the last increments, "
+                     + ", ".join(f"{r:.3g}" for r in rates) + " h0")
+        if weakest:
+            text += f"; there {weakest}"
+        return (text + "): the path of equilibria folds there (the solid would snap, a jump "
+                "no quasi-static step follows: where a contact unloads to h = 0, it would "
+                "snap open; with Mindlin contacts, where one reaches full slip, it would "
+                "slide) or goes on only through a switch of contacts or menisci that Newton "
+                "cannot cross")
 
     def _mix(self, accel, x, omega=1.0):
         """The Anderson and/or relaxed iterate after ``G(x)``; the next pressure solve sees

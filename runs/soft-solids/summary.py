@@ -3,6 +3,7 @@
 
 import glob
 import os
+import re
 import sys
 
 import h5py
@@ -18,22 +19,48 @@ def row(path):
             steps=int(s.get("steps", len(its))), percolated=bool(s.get("percolated", False)),
             wall=float(s.get("wall_s", np.nan)),
             its=float(its.mean()) if its.size else np.nan, its_max=int(its.max(initial=0)),
-            snes=float(ts["snes_its"][...].mean()) if its.size else np.nan, maxed=int(s.get("couple_maxed", -1)),
+            snes=float(ts["snes_its"][...].mean()) if its.size else np.nan,
+            maxed=int(s.get("couple_maxed", -1)),
             S_p=float(s.get("S_p", np.nan)), u_max=float(s.get("u_max", np.nan)),
-            n_open=int(s.get("n_open_max", -1)), error=str(s.get("error", "")))
+            n_open=int(s.get("n_open_max", -1)), error=str(s.get("error", "")),
+            newton=int(s.get("couple_newton", -1)))
+
+
+#: The diagnoses a stop can end with (README model note 13), most specific first.
+DIAGNOSES = (
+    (r"equilibria connected to the step's start end at ([0-9.e+-]+)",
+     "the equilibrium path from the last step ends at lam = {0}"),
+    (r"no meniscus set was\s+found", "no meniscus set found in equilibrium with its displacement"),
+    (r"solid's Newton did not reach", "the solid's Newton failed"),
+    (r"solid found no equilibrium", "the (Mindlin) solid found no equilibrium"),
+    (r"coupling loop cannot converge", "the loop cannot converge"),
+)
+
+
+def outcome(r):
+    """``percolated``, or where the run stopped and its diagnosis, in a few words."""
+    if r["percolated"]:
+        return "percolated"
+    err = r["error"] or r["status"]
+    where = re.match(r"step (\d+)", err)
+    for pattern, text in DIAGNOSES:
+        m = re.search(pattern, err)
+        if m:
+            return f"stop at step {where.group(1) if where else '?'}: {text.format(*m.groups())}"
+    return err[:150]
 
 
 def main(out):
     rows = sorted((row(p) for p in glob.glob(os.path.join(out, "*.h5"))),
                   key=lambda r: (r["law"] != "normal", -r["E"]))
     print("| contact | E* (kPa) | outcome | steps | wall (s) | coupling its/step (max) | "
-          "mechanics Newton its/step | steps at couple_max_it | S_p | u_max (um) | open contacts (max) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "mechanics Newton its/step | steps by coupled Newton | steps at couple_max_it | S_p | "
+          "u_max (um) | open contacts (max) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        # the stop's first clause: where and which diagnosis (the whole text is in the log)
-        outcome = "percolated" if r["percolated"] else (r["error"] or r["status"])[:150]
-        print(f"| {r['law']} | {r['E'] / 1e3:g} | {outcome} | {r['steps']} | {r['wall']:.0f} | "
-              f"{r['its']:.2f} ({r['its_max']}) | {r['snes']:.2f} | {r['maxed']} | "
+        # the whole text of a stop is in the log and the run file's /summary error
+        print(f"| {r['law']} | {r['E'] / 1e3:g} | {outcome(r)} | {r['steps']} | {r['wall']:.0f} | "
+              f"{r['its']:.2f} ({r['its_max']}) | {r['snes']:.2f} | {r['newton']} | {r['maxed']} | "
               f"{r['S_p']:.4f} | {r['u_max'] * 1e6:.1f} | {r['n_open']} |")
 
 
