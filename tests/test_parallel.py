@@ -141,3 +141,32 @@ def test_continuation_stops_at_the_same_place_on_two_ranks(tmp_path):
         assert m, error
         where[n] = m.groups()
     assert where[1] == where[2]
+
+
+@pytest.mark.mpi
+def test_redundant_factors_are_the_ones_asked_for(tmp_path):
+    # PETSc reads a redundant preconditioner's inner options only when it builds it, at the
+    # first solve: the defaults must still be there then (they were removed at
+    # setFromOptions, and both factors ran as LU), and the command line still wins.
+    base = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--set",
+            "max_steps=1", "--set", "snapshot_pv=0", "--progress", "0",
+            "-pressure_ksp_view", "-mech_ksp_view"]
+
+    def inner_factors(*extra):
+        proc = run_cli([*base, "--out", str(tmp_path / "v.h5"), *extra], np=2)
+        return set(re.findall(r"^\s+type: (lu|cholesky|icc)$", proc.stdout, re.M))
+
+    assert inner_factors() == {"cholesky", "icc"}
+    assert inner_factors("-pressure_redundant_pc_type", "lu",
+                         "-mech_redundant_pc_type", "lu") == {"lu"}
+
+
+@pytest.mark.mpi
+def test_in_place_values_on_two_ranks_equal_setvalues():
+    # On more than one rank the stencil values go straight into the two blocks of an MPIAIJ
+    # made from split arrays: the same matrix as setValuesLocalRCV builds, for the pressure
+    # stencil and the Mindlin solid's (2 dofs, 8 entries a row).
+    proc = run_python(["tests/mpi_stencil_matrix.py"], np=2, timeout=120)
+    m = re.search(r"max difference (\S+) shared (\w+)", proc.stdout)
+    assert m, proc.stdout
+    assert float(m.group(1)) <= 1e-14 and m.group(2) == "True"

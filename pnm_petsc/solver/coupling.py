@@ -128,7 +128,8 @@ class CoupledNewton:
         defaults = {"snes_mf_operator": "", "ksp_type": "gmres", "pc_type": pc}
         if pc == "redundant":
             defaults["redundant_pc_type"] = "cholesky"
-        with_defaults(self.snes, "couple_", defaults)
+        self._release_defaults = with_defaults(self.snes, "couple_", defaults,
+                                               at_setup=("redundant_pc_type",))
         self.max_it = self.snes.getTolerances()[3]  # MAX_IT, or -couple_snes_max_it
         self.result = None
         self.its_total = self.solves = self.set_changes = 0
@@ -270,6 +271,7 @@ class CoupledNewton:
         self.lam = lam
         self.snes.setTolerances(max_it=self.max_it if max_it is None else max_it)
         self.snes.solve(None, self.X)
+        self._release_defaults()  # the first solve has read them (a no-op after)
         reason, its = self.snes.getConvergedReason(), self.snes.getIterationNumber()
         self.its_total += its
         self.solves += 1
@@ -284,5 +286,6 @@ class CoupledNewton:
 
     def destroy(self):
         """Free the PETSc objects."""
+        self._release_defaults()
         for obj in (self.snes, self.F, self.X, self._before):
             obj.destroy()

@@ -143,11 +143,13 @@ class MechanicsProblem:
             ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
         ksp.setTolerances(rtol=1e-12, atol=1e-14 * self.F0)
         small = lattice.Nx * lattice.Ny <= DIRECT_MAX_PORES
+        self._release_defaults = None
         if lattice.mpi.size > 1 and small:
             ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
-            with_defaults(self.snes, "mech_", {"redundant_pc_type": "icc"} if not self.mindlin
-                          else {"redundant_pc_type": "cholesky",
-                                "redundant_pc_factor_mat_ordering_type": "nd"})
+            inner = ({"redundant_pc_type": "icc"} if not self.mindlin
+                     else {"redundant_pc_type": "cholesky",
+                           "redundant_pc_factor_mat_ordering_type": "nd"})
+            self._release_defaults = with_defaults(self.snes, "mech_", inner, at_setup=inner)
         elif self.mindlin and small:
             ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
             ksp.getPC().setFactorOrdering(PETSc.Mat.OrderingType.ND)
@@ -377,6 +379,7 @@ class MechanicsProblem:
         """
         u0 = self.u.copy() if self.mindlin else None
         self.snes.solve(None, self.u)
+        self._release()
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         if (self.mindlin and reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE
@@ -728,8 +731,15 @@ class MechanicsProblem:
         n = (self.lat.Nx + 1) * (self.lat.Ny + 1)
         return mx, tot / n
 
+    def _release(self):
+        """Drop the redundant solver's inner defaults once a solve has read them."""
+        if self._release_defaults is not None:
+            self._release_defaults()
+            self._release_defaults = None
+
     def destroy(self):
         """Free the PETSc objects."""
+        self._release()
         for obj in (self.snes, self.J, self.u, self._F, self._trial, self._uloc):
             obj.destroy()
         if self.P is not self.J:

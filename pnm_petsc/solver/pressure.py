@@ -162,8 +162,10 @@ class PressureProblem:
         defaults = {PETSc.PC.Type.HYPRE: HYPRE_DEFAULTS,
                     PETSc.PC.Type.GAMG: GAMG_DEFAULTS,
                     PETSc.PC.Type.REDUNDANT: REDUNDANT_DEFAULTS}.get(pc.getType())
+        self._release_defaults = None
         if defaults:
-            with_defaults(pc, "pressure_", defaults)
+            self._release_defaults = with_defaults(pc, "pressure_", defaults,
+                                                   at_setup=REDUNDANT_DEFAULTS)
         return ksp
 
     # ------------------------------------------------------------------ state
@@ -272,6 +274,9 @@ class PressureProblem:
         fresh = self._need_setup or not self.pc_lag
         pc.setReusePreconditioner(not fresh)
         self.ksp.solve(b, x)
+        if self._release_defaults is not None:
+            self._release_defaults()  # the first solve has read them
+            self._release_defaults = None
         reason = self.ksp.getConvergedReason()
         n = its = self.ksp.getIterationNumber()
         if reason < 0 and not fresh:
@@ -476,6 +481,8 @@ class PressureProblem:
 
     def destroy(self):
         """Free the PETSc objects."""
+        if self._release_defaults is not None:
+            self._release_defaults()
         for obj in (self.ksp, self.A, self.b_phi, self.b_psi, self.phi, self.psi,
                     self.b_p, self.x_p):
             obj.destroy()

@@ -17,7 +17,7 @@ DIRECT_MAX_PORES = 160 * 160
 SERIAL_DIRECT_MAX_PORES = 256 * 256
 
 
-def with_defaults(obj, prefix, defaults):
+def with_defaults(obj, prefix, defaults, at_setup=()):
     """Call ``obj.setFromOptions()`` with ``defaults`` for the options the user did not give.
 
     Parameters
@@ -28,17 +28,38 @@ def with_defaults(obj, prefix, defaults):
         That prefix (e.g. ``"pressure_"``).
     defaults : dict
         Option names (without the prefix) and values.
+    at_setup : sequence of str
+        Keys of ``defaults`` that PETSc reads only when the solver is first set up, at its
+        first solve: the inner solver of a redundant preconditioner (``redundant_pc_type``
+        and the like), which does not exist before. Removed at ``setFromOptions`` they
+        would never be seen (the inner factor was then LU, not the Cholesky asked for).
+
+    Returns
+    -------
+    callable
+        Removes the ``at_setup`` options this call inserted: call it after the first
+        solve (a no-op when there are none).
     """
     opts = PETSc.Options(prefix)
     inserted = [k for k in defaults if not opts.hasName(k)]
     for k in inserted:
         opts.setValue(k, defaults[k])
+    later = [k for k in inserted if k in at_setup]
     try:
         obj.setFromOptions()
     finally:
         # Options set from code stay in the global database: remove ours again.
         for k in inserted:
-            opts.delValue(k)
+            if k not in later:
+                opts.delValue(k)
+
+    def release():
+        for k in later:
+            if opts.hasName(k):
+                opts.delValue(k)
+        later.clear()
+
+    return release
 
 
 __all__ = ["DIRECT_MAX_PORES", "SERIAL_DIRECT_MAX_PORES", "with_defaults"]
