@@ -86,19 +86,11 @@ class StencilMatrix:
         r = np.broadcast_to(self.rows, (n, m)).ravel()
         c = self.cols.ravel()
         keep = np.flatnonzero(c >= 0)
-        order = keep[np.lexsort((c[keep], r[keep]))]  # by row, then column (AIJ needs it)
-        counts = np.bincount(r[order], minlength=n)
-        indptr = np.zeros(n + 1, dtype=PETSc.IntType)
-        np.cumsum(counts, out=indptr[1:])
-        self.indptr = indptr
-        self.indices = np.ascontiguousarray(c[order], dtype=PETSc.IntType)
-        self.data = np.zeros(order.size, dtype=PETSc.ScalarType)
         # perm maps the row-major value table onto the CSR values.
-        self.perm = order
-        mat = PETSc.Mat().createAIJWithArrays(
+        self.indptr, self.indices, self.data, self.perm = self._csr(r[keep], c[keep], keep, n)
+        return PETSc.Mat().createAIJWithArrays(
             size=((n, n), (n, n)), csr=(self.indptr, self.indices, self.data),
             bsize=block_size, comm=comm)
-        return mat
 
     def set_values(self, vals):
         """Replace every entry by ``vals`` (``(n, m)``, same layout as ``cols``); assembles."""

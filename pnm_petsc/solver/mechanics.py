@@ -15,7 +15,7 @@ from ..model.physics import (
 from .assembly import StencilMatrix
 from .diagnosis import SolidDiagnosis
 from .lattice import grid_view
-from .solver_defaults import DIRECT_MAX_PORES, with_defaults
+from .solver_defaults import DIRECT_MAX_PORES, no_defaults_to_release, with_defaults
 
 #: Extra GMRES iterations (over the count right after a rebuild) that the lagged factor of
 #: the Mindlin solid may cost before it is rebuilt at the next Jacobian.
@@ -144,7 +144,7 @@ class MechanicsProblem(SolidDiagnosis):
             ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
         ksp.setTolerances(rtol=1e-12, atol=1e-14 * self.F0)
         small = lattice.Nx * lattice.Ny <= DIRECT_MAX_PORES
-        self._release_defaults = None
+        self._release_defaults = no_defaults_to_release
         if lattice.mpi.size > 1 and small:
             ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
             inner = ({"redundant_pc_type": "icc"} if not self.mindlin
@@ -380,7 +380,7 @@ class MechanicsProblem(SolidDiagnosis):
         """
         u0 = self.u.copy() if self.mindlin else None
         self.snes.solve(None, self.u)
-        self._release()
+        self._release_defaults()  # the first solve has read them (a no-op after)
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         if (self.mindlin and reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE
@@ -588,15 +588,9 @@ class MechanicsProblem(SolidDiagnosis):
         n = (self.lat.Nx + 1) * (self.lat.Ny + 1)
         return mx, tot / n
 
-    def _release(self):
-        """Drop the redundant solver's inner defaults once a solve has read them."""
-        if self._release_defaults is not None:
-            self._release_defaults()
-            self._release_defaults = None
-
     def destroy(self):
         """Free the PETSc objects."""
-        self._release()
+        self._release_defaults()
         for obj in (self.snes, self.J, self.u, self._F, self._trial, self._uloc):
             obj.destroy()
         if self.P is not self.J:

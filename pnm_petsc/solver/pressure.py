@@ -25,7 +25,12 @@ from ..model.physics import (
 )
 from .assembly import StencilMatrix
 from .lattice import Lattice, grid_view
-from .solver_defaults import DIRECT_MAX_PORES, SERIAL_DIRECT_MAX_PORES, with_defaults
+from .solver_defaults import (
+    DIRECT_MAX_PORES,
+    SERIAL_DIRECT_MAX_PORES,
+    no_defaults_to_release,
+    with_defaults,
+)
 
 # Pore kinds, one number per pore so that one ghost exchange carries the whole state.
 FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED = 0, 1, 2, 3, 4
@@ -162,7 +167,7 @@ class PressureProblem:
         defaults = {PETSc.PC.Type.HYPRE: HYPRE_DEFAULTS,
                     PETSc.PC.Type.GAMG: GAMG_DEFAULTS,
                     PETSc.PC.Type.REDUNDANT: REDUNDANT_DEFAULTS}.get(pc.getType())
-        self._release_defaults = None
+        self._release_defaults = no_defaults_to_release
         if defaults:
             self._release_defaults = with_defaults(pc, "pressure_", defaults,
                                                    at_setup=REDUNDANT_DEFAULTS)
@@ -274,9 +279,7 @@ class PressureProblem:
         fresh = self._need_setup or not self.pc_lag
         pc.setReusePreconditioner(not fresh)
         self.ksp.solve(b, x)
-        if self._release_defaults is not None:
-            self._release_defaults()  # the first solve has read them
-            self._release_defaults = None
+        self._release_defaults()  # the first solve has read them (a no-op after)
         reason = self.ksp.getConvergedReason()
         n = its = self.ksp.getIterationNumber()
         if reason < 0 and not fresh:
@@ -481,8 +484,7 @@ class PressureProblem:
 
     def destroy(self):
         """Free the PETSc objects."""
-        if self._release_defaults is not None:
-            self._release_defaults()
+        self._release_defaults()
         for obj in (self.ksp, self.A, self.b_phi, self.b_psi, self.phi, self.psi,
                     self.b_p, self.x_p):
             obj.destroy()

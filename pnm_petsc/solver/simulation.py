@@ -179,7 +179,7 @@ class Simulation:
         """
         cfg, mpi = self.cfg, self.lat.mpi
         prev = self.pressure.active.copy()
-        if self.mech is not None:  # the step's start: where the coupled Newton sets out
+        if self.mech is not None and cfg.couple_newton:  # where the coupled Newton sets out
             u_start = self.mech.u.getArray(readonly=True).copy()
         ksp = snes = 0
         p_last = dp_last = change = None

@@ -38,7 +38,7 @@ def with_defaults(obj, prefix, defaults, at_setup=()):
     -------
     callable
         Removes the ``at_setup`` options this call inserted: call it after the first
-        solve (a no-op when there are none).
+        solve (a no-op when there are none, and after its first call).
     """
     opts = PETSc.Options(prefix)
     inserted = [k for k in defaults if not opts.hasName(k)]
@@ -62,4 +62,9 @@ def with_defaults(obj, prefix, defaults, at_setup=()):
     return release
 
 
-__all__ = ["DIRECT_MAX_PORES", "SERIAL_DIRECT_MAX_PORES", "with_defaults"]
+def no_defaults_to_release():
+    """What :func:`with_defaults` returns for a solver that inserted nothing at setup."""
+
+
+__all__ = ["DIRECT_MAX_PORES", "SERIAL_DIRECT_MAX_PORES", "no_defaults_to_release",
+           "with_defaults"]
