@@ -193,8 +193,10 @@ def test_a_stop_says_where_the_equilibrium_path_ends():
                        r"at 0\.\d+ of the way.*the contact that opens first along the path"):
         sim.run()
     cn = sim._coupled
-    lam, rates, where = cn.reached
+    lam, rates, where, (changed, solves, dlam) = cn.reached
     assert 0.0 < lam < 1.0 and cn.continued >= 1 and len(rates) >= 1
+    # the last attempt: an increment below 2e-3 of the way, no meniscus switch within it
+    assert 0.0 < dlam < 2e-3 and solves >= 1 and changed == 0
     h = float(re.search(r"contacts at h = ([0-9.e+-]+)", where).group(1))
     assert 0.0 < h < 0.01  # closed, and nearly open (in h0)
     cn.lam = lam
@@ -203,6 +205,17 @@ def test_a_stop_says_where_the_equilibrium_path_ends():
     finally:
         cn.lam = 1.0
     assert cn.F.norm(PETSc.NormType.INFINITY) < 1e-8 * sim.mech.F0
+
+
+def test_the_stop_message_says_what_the_evidence_shows():
+    # A meniscus switch within the last increment, growing rates (a fold), or neither.
+    end = Simulation._branch_end
+    switch = end(0.5, [0.1, 0.1], "", (2, 7, 0.001))
+    assert "changed in 2 of its 7 pressure solves" in switch and "kink" in switch
+    fold = end(0.5, [0.1, 0.3], "", (0, 7, 0.001))
+    assert "folds there" in fold and "grew" in fold and "switch" not in fold
+    either = end(0.5, [0.1, 0.1], "", (0, 7, 0.001))
+    assert "folds there" in either and "switch of contacts or menisci" in either
 
 
 def test_snes_options_prefix_and_failure_is_loud():
@@ -265,6 +278,58 @@ def test_anderson_solves_a_slow_linear_fixed_point_in_few_iterations():
         Anderson(0, MPI.COMM_SELF)
 
 
+def test_anderson_history_across_a_jump_offsets_the_iterates():
+    from mpi4py import MPI
+
+    from pnm_petsc.solver.coupling import Anderson
+
+    # Why the loop forgets its history where a contact opens or closes (README model note
+    # 10): the solid jumps to another equilibrium for one iteration (here: a unit jump of
+    # one component at iteration 12) and back. Kept in the history, that difference
+    # offsets every later mixed iterate by a fraction of the jump, and the residual
+    # stalls for as long as it stays in the window; forgotten, the residual keeps falling.
+    rng = np.random.default_rng(1)
+    rates = np.linspace(0.3, 0.9, 40)
+    c = rng.standard_normal(rates.size)
+    jump = np.zeros(rates.size)
+    jump[3] = 1.0
+    stalled = {}
+    for reset in (False, True):
+        mix, x, res = Anderson(10, MPI.COMM_SELF), np.zeros_like(c), []
+        for k in range(1, 25):
+            g = c + rates * (x - c) + (jump if k == 12 else 0.0)
+            res.append(np.max(np.abs(g - x)))
+            if reset and k in (12, 13):  # the switch and the switch back
+                mix.reset()
+            x = mix.step(x, g)
+        stalled[reset] = res[22] / res[18]  # iterations 19 to 23
+    assert stalled[False] > 0.9  # stuck at ~1e-5 of the jump
+    assert stalled[True] < 0.5
+
+
+def test_anderson_restarts_where_contacts_switch(monkeypatch):
+    # E* = 10 kPa: contacts open and close within some steps' loops; the history restarts
+    # there (only with ANDERSON_RESET_ON_SWITCH), and the states reached agree to the
+    # tolerance. (The 80 x 80 step it was made for is in README model note 10.)
+    from pnm_petsc.solver import coupling, simulation
+
+    resets, out = {}, {}
+    original = coupling.Anderson.reset
+    for flag in (False, True):
+        monkeypatch.setattr(simulation, "ANDERSON_RESET_ON_SWITCH", flag)
+        calls = []
+        monkeypatch.setattr(coupling.Anderson, "reset",
+                            lambda self, _o=original, _c=calls: (_c.append(1), _o(self)))
+        out[flag] = run(E_star=10e3, seed=3, couple_anderson=10, max_steps=40)
+        resets[flag] = len(calls)
+    assert resets[True] > resets[False]
+    (s0, _, ser0), (s1, _, ser1) = out[False], out[True]
+    assert ser1["n_open"].max() > 0
+    np.testing.assert_array_equal(s0.kind, s1.kind)
+    np.testing.assert_allclose(ser1["P_inj"], ser0["P_inj"], rtol=1e-5)
+    assert np.max(np.abs(s0.r - s1.r)) <= 2e-5 * s0.cfg.rbar
+
+
 @pytest.fixture(scope="module")
 def soft_plain_and_anderson():
     # E* = 10 kPa on 16 x 16: the literal loop (MODEL.md section 7, not relaxed) takes up to
@@ -317,13 +382,17 @@ def _soft_15kpa(**kw):
                       PETSc.COMM_WORLD)
 
 
-def test_anderson_falls_back_to_the_last_equilibrium():
+def test_anderson_falls_back_to_the_last_equilibrium(monkeypatch):
     # E* = 15 kPa, the loop not relaxed: one mixed iterate gives pressures the solid cannot
     # balance (Newton stalls); the loop restores the last equilibrium and goes on. Later a
     # particle between two open contacts makes the loop cycle, which stops the run (README
-    # model note 12).
+    # model note 12). That iterate comes from a history kept across a contact switch, which
+    # the loop now forgets (test_anderson_restarts_where_contacts_switch): kept here, to
+    # reach the fall-back.
     from pnm_petsc.model.errors import PhysicsError
+    from pnm_petsc.solver import simulation
 
+    monkeypatch.setattr(simulation, "ANDERSON_RESET_ON_SWITCH", False)
     sim = _soft_15kpa(couple_relax=False, couple_newton=False)
     # The diagnosis names the node and why (it crosses an open gap, or the loop oscillates).
     with pytest.raises(PhysicsError, match="coupling loop cannot converge: .* node "

@@ -132,7 +132,7 @@ class CoupledNewton:
                                                at_setup=("redundant_pc_type",))
         self.max_it = self.snes.getTolerances()[3]  # MAX_IT, or -couple_snes_max_it
         self.result = None
-        self.its_total = self.solves = self.set_changes = 0
+        self.its_total = self.solves = self.set_changes = self.residuals = 0
         self.continued = 0  # solves that went on by continuation
         self.lam, self.f_start = 1.0, None  # the continuation's load factor and base force
         self.reached = None  # after a failed continuation: how far it got (see solve)
@@ -148,6 +148,7 @@ class CoupledNewton:
         sim.set_radii(r)
         sim.pressure.set_radii(sim.r_vec)
         before = sim.pressure.active.copy()
+        self.residuals += 1
         res = sim.pressure.solve(sim.P_inj, sim.percolated)
         self.set_changes += sim.lat.mpi.allreduce(
             bool((sim.pressure.active != before).any()), op=MPI.LOR)
@@ -183,7 +184,8 @@ class CoupledNewton:
         step's start ends there (a fold, where the solid would snap, or a switch of
         contacts or menisci with no equilibrium beyond it): ``self.reached`` then holds
         ``(lam, |du/dlam| of the last increments, the closed contact that opens first if
-        the last increment's path goes on)`` for the message.
+        the last increment's path goes on, (meniscus-set changes, pressure solves,
+        increment) of the last attempt))`` for the message.
 
         Parameters
         ----------
@@ -221,6 +223,7 @@ class CoupledNewton:
             while lam < 1.0:
                 target = min(1.0, lam + dlam)
                 self.X.setArray(good)
+                changes, residuals = self.set_changes, self.residuals
                 try:
                     its += self._newton(target, min(self.LAM_MAX_IT, self.max_it))
                 except ConvergenceError as exc:
@@ -229,8 +232,12 @@ class CoupledNewton:
                     if dlam < self.LAM_MIN:
                         self.X.setArray(good)
                         self._before.setArray(before)
+                        # in the last, smallest increment: did the meniscus set switch?
+                        switches = (self.set_changes - changes, self.residuals - residuals,
+                                    target - lam)
                         self.reached = (lam, rates[-3:],
-                                        mech.next_to_open(self.X, self._before, step)[0])
+                                        mech.next_to_open(self.X, self._before, step)[0],
+                                        switches)
                         raise ConvergenceError(
                             direct.solver, direct.reason, its,
                             f"{direct.detail}; continued from the step's start, the "

@@ -37,6 +37,9 @@ FILL_TIE = 1e-9
 RELAX_EVERY = 10
 RELAX_MIN = 1.0 / 16.0
 
+#: Anderson mixing forgets its history where a contact opened or closed (model note 10).
+ANDERSON_RESET_ON_SWITCH = True
+
 
 def predicted_change(change, dp_before, dp_now):
     """Radius change a mechanics solve would make, from the last one and the pressures.
@@ -183,7 +186,7 @@ class Simulation:
             u_start = self.mech.u.getArray(readonly=True).copy()
         ksp = snes = 0
         p_last = dp_last = change = None
-        accel = x = g_eq = None
+        accel = x = g_eq = open_before = None
         omega, cut = 1.0, 0  # relaxation of the loop and the iteration it was last cut at
         no_solid = None  # the solid's failure under the last pressures, if that ended it
         if cfg.couple_anderson and self.mech is not None:
@@ -243,6 +246,15 @@ class Simulation:
                 omega, cut = omega / 2.0, k
                 if accel is not None:
                     accel.reset()
+            if accel is not None and ANDERSON_RESET_ON_SWITCH:
+                # Contacts that opened or closed since the last equilibrium: another map
+                # too, and a difference across the switch (a jump of the solid) left in
+                # the history would offset every later mixed iterate (model note 10).
+                opened = self.open_contacts()
+                if open_before is not None and mpi.allreduce(
+                        bool((opened != open_before).any()), op=MPI.LOR):
+                    accel.reset()
+                open_before = opened
             if (accel is not None or omega < 1.0) and k < cfg.couple_max_it:
                 # the iterate the radii are of: the last mixed one, or (plain so far) the
                 # equilibrium the solve started from
@@ -304,21 +316,39 @@ class Simulation:
         return res, cfg.couple_max_it, ksp, snes
 
     @staticmethod
-    def _branch_end(lam, rates, weakest):
-        """Why the continuation of the coupled Newton stopped at ``lam`` (model note 13)."""
+    def _branch_end(lam, rates, weakest, switches=(0, 0, 0.0)):
+        """Why the continuation of the coupled Newton stopped at ``lam`` (model note 13).
+
+        The evidence decides the wording: a meniscus set that changed within the last,
+        smallest increment is a switch (a kink of the residual Newton did not cross);
+        displacement rates that grew are a fold; otherwise both stay possible.
+        """
         text = (f": the equilibria connected to the step's start end at {lam:.3g} of the way "
                 f"from the pore-pressure force of the last equilibrium to this step's (Newton "
                 f"finds none within {CoupledNewton.LAM_MIN:g} beyond it")
-        if len(rates) >= 2 and rates[-1] > 1.5 * rates[0]:
+        grew = len(rates) >= 2 and rates[-1] > 1.5 * rates[0]
+        if grew:
             text += ("; the displacement per unit of the way grew over the last increments, "
                      + ", ".join(f"{r:.3g}" for r in rates) + " h0")
         if weakest:
             text += f"; there {weakest}"
-        return (text + "): the path of equilibria folds there (the solid would snap, a jump "
-                "no quasi-static step follows: where a contact unloads to h = 0, it would "
-                "snap open; with Mindlin contacts, where one reaches full slip, it would "
-                "slide) or goes on only through a switch of contacts or menisci that Newton "
-                "cannot cross")
+        changed, solves, dlam = switches
+        if changed:
+            text += (f"; within the last increment ({dlam:.2g} of the way) the set of moving "
+                     f"menisci changed in {changed} of its {solves} pressure solves")
+        text += ")"
+        snap = ("the solid would snap, a jump no quasi-static step follows: where a contact "
+                "unloads to h = 0, it would snap open; with Mindlin contacts, where one "
+                "reaches full slip, it would slide")
+        if changed:
+            return text + (": a meniscus starts or stops moving right there, where the "
+                           "residual has a kink (its derivative jumps); Newton does not "
+                           "cross it, so the path goes on, if at all, only through that "
+                           "switch, or folds at it (" + snap + ")")
+        if grew:
+            return text + f": the path of equilibria folds there ({snap})"
+        return (text + f": the path of equilibria folds there ({snap}) or goes on only "
+                "through a switch of contacts or menisci that Newton cannot cross")
 
     def _mix(self, accel, x, omega=1.0):
         """The Anderson and/or relaxed iterate after ``G(x)``; the next pressure solve sees

@@ -46,8 +46,21 @@ def outcome(r):
     for pattern, text in DIAGNOSES:
         m = re.search(pattern, err)
         if m:
-            return f"stop at step {where.group(1) if where else '?'}: {text.format(*m.groups())}"
+            found = f"stop at step {where.group(1) if where else '?'}: {text.format(*m.groups())}"
+            return found + evidence(err)
     return err[:150]
+
+
+def evidence(err):
+    """What the stop's message concludes at the end of the path (model note 13)."""
+    if "a meniscus starts or stops moving right there" in err:
+        return " (a meniscus switch)"
+    if re.search(r"folds there \([^)]*\)\s*$", err):
+        return " (a fold)"
+    if "folds there" in err:
+        return " (fold or switch)"
+    return ""
+
 
 
 def main(out):
