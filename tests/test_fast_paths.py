@@ -97,6 +97,33 @@ def test_lagged_preconditioner_gives_the_rebuilt_answer():
     assert lag["ksp_its"].sum() > new["ksp_its"].sum()
 
 
+def test_loose_solves_while_the_set_settles_give_the_same_answer():
+    # With an iterative preconditioner (GAMG here) the solves whose meniscus set is still
+    # settling stop at 1e-4 (model note 14); the set they settle on is confirmed on a full
+    # solve, so the steps, pores and pressures are those of full solves throughout.
+    opts = PETSc.Options()
+    opts["pressure_pc_type"] = "gamg"
+    runs = {}
+    try:
+        for loose in (None, 0.0):
+            if loose is not None:
+                opts["pressure_loose_rtol"] = loose
+            sim, summary, ser = _run(Nx=24, Ny=24, max_steps=80, fill_tol=0.0)
+            runs[loose] = (sim, summary, ser, sim.pressure.loose_rtol)
+    finally:
+        opts.delValue("pressure_pc_type")
+        opts.delValue("pressure_loose_rtol")
+    (s1, _, a, rtol_a), (s0, _, b, rtol_b) = runs[None], runs[0.0]
+    assert rtol_a == 1e-4 and rtol_b == 0.0
+    np.testing.assert_array_equal(s1.kind, s0.kind)
+    np.testing.assert_array_equal(a["n_invaded"], b["n_invaded"])
+    np.testing.assert_allclose(a["P_inj"], b["P_inj"], rtol=1e-8)
+    np.testing.assert_allclose(a["t"], b["t"], rtol=1e-8)
+    assert np.max(np.abs(s1.r - s0.r)) <= 1e-7 * s1.cfg.rbar
+    # and it did something: fewer CG iterations in all
+    assert a["ksp_its"].sum() < b["ksp_its"].sum()
+
+
 def test_active_set_settles_where_all_at_once_updates_cycle():
     # A 1e4 viscosity contrast: one meniscus's drive is below what the solves resolve and
     # the all-at-once update flipped it for ever at step 302 (found by make verify).

@@ -265,7 +265,8 @@ def test_a_full_disk_mid_run_fails_cleanly_with_the_last_checkpoint_intact(tmp_p
         with h5py.File(out, "r") as f:
             assert f["summary"].attrs["status"] == "complete"
     finally:
-        subprocess.run(["umount", str(mnt)], capture_output=True)
+        # lazy: a handle the in-process restart may still hold must not leave it mounted
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
 def test_the_resume_line_names_the_launcher_the_run_ran_under():

@@ -62,6 +62,11 @@ GAMG_DEFAULTS = {"pc_gamg_reuse_interpolation": "false"}
 PC_LAG_BUDGET = {"cholesky": 5, "redundant": 5, "lu": 5}
 PC_LAG_BUDGET_AMG = 20
 
+#: Tolerance of a solve of ``p`` whose set may still change (model note 14): the set it
+#: settles on is then confirmed on a solve at the KSP's own tolerance. 2 ranks, GAMG,
+#: case A: 256 x 256 (40 steps) 31.3 -> 29.1 s, 512 x 512 (10 steps) 39.0 -> 34.1 s.
+LOOSE_RTOL = 1e-4
+
 SET_BAND = 1e-9  # relative activity band of a meniscus (MODEL.md section 4)
 SET_ITS_FAST = 20  # all-at-once set updates before going one meniscus at a time
 SET_ITS_MAX = 2000
@@ -136,6 +141,13 @@ class PressureProblem:
             default = max(default, round(default * np.sqrt(cfg.Nx * cfg.Ny / 6400)))
         self.pc_lag_budget = opts.getInt("pc_lag_budget", default)
         self.pc_lag = self.pc_lag_budget > 0
+        #: ``-pressure_loose_rtol r``: the tolerance of the solves of ``p`` whose meniscus
+        #: set is still settling (0: every solve at the KSP's rtol); by default LOOSE_RTOL
+        #: with an iterative preconditioner, 0 with a factorization (whose solves take a
+        #: few iterations whatever the tolerance).
+        direct = self.ksp.getPC().getType() in PC_LAG_BUDGET
+        self.loose_rtol = opts.getReal("loose_rtol", 0.0 if direct else LOOSE_RTOL)
+        self._p_loose = False
         self._need_setup = True
         self._base_its = 1
         self._excess_its = 0
@@ -249,11 +261,21 @@ class PressureProblem:
         self._dirty = False
         self._phi_current = False
 
-    def _solve_p(self, P):
+    def _solve_p(self, P, rtol=None):
         """Pressures ``p`` at injection pressure ``P`` for the assembled set: one solve."""
         self.b_p.waxpy(P, self.b_phi, self.b_psi)
-        self.x_p.waxpy(P, self.phi, self.psi)  # the last solution, as the warm start
-        self._ksp_solve(self.b_p, self.x_p, "p")
+        if rtol is not None or not self._p_loose:
+            self.x_p.waxpy(P, self.phi, self.psi)  # the last solution, as the warm start
+        if rtol is not None:
+            tight = self.ksp.getTolerances()[0]
+            self.ksp.setTolerances(rtol=rtol)
+            try:
+                self._ksp_solve(self.b_p, self.x_p, "p")
+            finally:
+                self.ksp.setTolerances(rtol=tight)
+        else:
+            self._ksp_solve(self.b_p, self.x_p, "p")
+        self._p_loose = rtol is not None
         self.p_f = self.lat.pore_ghosts(self.x_p)
         self._p_at = P
 
@@ -355,19 +377,32 @@ class PressureProblem:
         meniscus at a time (it was seen to cycle between two sets on viscous-fingering
         networks, invader 1e4 times less viscous), and stops when a meniscus flips straight
         back.
+
+        With an iterative preconditioner, a solve of ``p`` after an assembly stops at
+        ``loose_rtol`` (1e-4): while the set changes, its pressures only decide the next
+        set. Once a set holds on such a solve, ``p`` is solved again to the KSP's
+        tolerance from there, and the set is checked on that: the loop ends only on a set
+        that holds on a full solve, so its fixed point is the same.
         """
         self._last_flip = None
+        loose = False
         for it in range(SET_ITS_MAX):
             if self._dirty:
                 self._assemble()
-                self._solve_p(P)
+                loose = self.loose_rtol > 0
+                self._solve_p(P, self.loose_rtol if loose else None)
+            elif loose:
+                self._solve_p(P)  # the set held on a loose solve: confirm it on a tight one
+                loose = False
             self._set_its += 1
             if self._phi_current:
                 dp = P * self._across(self.phi_f) + self._across(self.psi_f)
             else:
                 dp = self._across(self.p_f)  # p was solved at this P
             if self._update_set(dp, one_at_a_time=it >= SET_ITS_FAST) == 0:
-                break
+                if not loose:
+                    break
+                continue
             self._dirty = True
         else:
             raise ConvergenceError("meniscus active set", "cycling", self._set_its,
