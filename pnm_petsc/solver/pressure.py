@@ -389,7 +389,7 @@ class PressureProblem:
         for it in range(SET_ITS_MAX):
             if self._dirty:
                 self._assemble()
-                loose = self.loose_rtol > 0
+                loose = self.loose_rtol > self.ksp.getTolerances()[0]  # else nothing to gain
                 self._solve_p(P, self.loose_rtol if loose else None)
             elif loose:
                 self._solve_p(P)  # the set held on a loose solve: confirm it on a tight one
