@@ -64,7 +64,8 @@ PC_LAG_BUDGET_AMG = 20
 
 #: Tolerance of a solve of ``p`` whose set may still change (model note 14): the set it
 #: settles on is then confirmed on a solve at the KSP's own tolerance. 2 ranks, GAMG,
-#: case A: 256 x 256 (40 steps) 31.3 -> 29.1 s, 512 x 512 (10 steps) 39.0 -> 34.1 s.
+#: case A: 256 x 256 (40 steps) 31.3 -> 29.1 s, 512 x 512 (10 steps) 39.0 -> 34.1 s,
+#: 1024 x 1024 (8 steps) 152.4 -> 149.3 s.
 LOOSE_RTOL = 1e-4
 
 SET_BAND = 1e-9  # relative activity band of a meniscus (MODEL.md section 4)
