@@ -148,7 +148,9 @@ class PressureProblem:
         #: few iterations whatever the tolerance).
         direct = self.ksp.getPC().getType() in PC_LAG_BUDGET
         self.loose_rtol = opts.getReal("loose_rtol", 0.0 if direct else LOOSE_RTOL)
-        self._p_loose = False
+        self._rtol = self.ksp.getTolerances()[0]  # the KSP's own (its options read)
+        if self.loose_rtol <= self._rtol:
+            self.loose_rtol = 0.0  # no looser than every solve: nothing to gain
         self._need_setup = True
         self._base_its = 1
         self._excess_its = 0
@@ -262,21 +264,19 @@ class PressureProblem:
         self._dirty = False
         self._phi_current = False
 
-    def _solve_p(self, P, rtol=None):
-        """Pressures ``p`` at injection pressure ``P`` for the assembled set: one solve."""
+    def _solve_p(self, P, rtol=None, warm=True):
+        """Pressures ``p`` at injection pressure ``P`` for the assembled set: one solve
+        (to ``rtol`` if given; ``warm = False`` goes on from the ``p`` in ``x_p``)."""
         self.b_p.waxpy(P, self.b_phi, self.b_psi)
-        if rtol is not None or not self._p_loose:
+        if warm:
             self.x_p.waxpy(P, self.phi, self.psi)  # the last solution, as the warm start
         if rtol is not None:
-            tight = self.ksp.getTolerances()[0]
             self.ksp.setTolerances(rtol=rtol)
-            try:
-                self._ksp_solve(self.b_p, self.x_p, "p")
-            finally:
-                self.ksp.setTolerances(rtol=tight)
-        else:
+        try:
             self._ksp_solve(self.b_p, self.x_p, "p")
-        self._p_loose = rtol is not None
+        finally:
+            if rtol is not None:
+                self.ksp.setTolerances(rtol=self._rtol)
         self.p_f = self.lat.pore_ghosts(self.x_p)
         self._p_at = P
 
@@ -390,10 +390,11 @@ class PressureProblem:
         for it in range(SET_ITS_MAX):
             if self._dirty:
                 self._assemble()
-                loose = self.loose_rtol > self.ksp.getTolerances()[0]  # else nothing to gain
+                loose = self.loose_rtol > 0.0
                 self._solve_p(P, self.loose_rtol if loose else None)
             elif loose:
-                self._solve_p(P)  # the set held on a loose solve: confirm it on a tight one
+                # the set held on a loose solve: confirm it on a full one, from there
+                self._solve_p(P, warm=False)
                 loose = False
             self._set_its += 1
             if self._phi_current:
