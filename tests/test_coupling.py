@@ -184,17 +184,31 @@ def test_a_stop_says_where_the_equilibrium_path_ends():
     # converges, and the continuation from the step's start stops short of the step's
     # load. The message says how far it got and which contact was about to
     # open; the state it reached is an equilibrium of that fraction of the load (checked
-    # here by recomputing its residual).
+    # here by recomputing its residual). The relaxation past that end, which finds this
+    # step's equilibrium in 28 pseudo-time steps (model note 15), is cut at 5 here, so
+    # that the stop and its message are what is tested.
     from pnm_petsc.model.errors import PhysicsError
 
-    sim = Simulation(Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=7, E_star=12e3,
-                                           couple_anderson=10)), PETSc.COMM_WORLD)
-    with pytest.raises(PhysicsError, match=r"equilibria connected to the step's start end "
-                       r"at 0\.\d+ of the way.*the contact that opens first along the path"):
-        sim.run()
+    opts = PETSc.Options()
+    opts.setValue("couple_relax_max_it", 5)
+    try:
+        sim = Simulation(Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=7, E_star=12e3,
+                                               couple_anderson=10)), PETSc.COMM_WORLD)
+        with pytest.raises(PhysicsError, match=r"equilibria connected to the step's start "
+                           r"end at 0\.\d+ of the way.*the contact that opens first along "
+                           r"the path.*does not settle either"):
+            sim.run()
+    finally:
+        opts.delValue("couple_relax_max_it")
     cn = sim._coupled
-    lam, rates, where, (changed, solves, dlam) = cn.reached
+    lam, rates, where, (changed, solves, dlam), relaxed = cn.reached
     assert 0.0 < lam < 1.0 and cn.continued >= 1 and len(rates) >= 1
+    # nor does the solid settle when let go at the step's load (model note 15): the
+    # relaxation ran its course without reaching an equilibrium, and the message says so
+    steps, f_end, moved = cn.relax_log
+    assert steps == cn.relax_max_it == 5 and f_end > 1e3 * cn.ATOL and moved > 0.1
+    assert f"{steps} pseudo-time steps" in relaxed and cn.relaxed == 0
+    assert sim.record.couple_snapped == 0
     # the last attempt: an increment below 2e-3 of the way, no meniscus switch within it
     assert 0.0 < dlam < 2e-3 and solves >= 1 and changed == 0
     h = float(re.search(r"contacts at h = ([0-9.e+-]+)", where).group(1))
@@ -207,6 +221,33 @@ def test_a_stop_says_where_the_equilibrium_path_ends():
     assert cn.F.norm(PETSc.NormType.INFINITY) < 1e-8 * sim.mech.F0
 
 
+def test_past_the_end_of_its_path_the_solid_snaps_to_an_equilibrium(monkeypatch):
+    # E* = 15 kPa, seed 3: at one step the path of equilibria from the last step ends
+    # short of the step's load, and the solid, let go at that load, relaxes to an
+    # equilibrium several h0 away (a snap, model note 15). That state balances the
+    # pressure solved on its own radii (recomputed here), and the run goes on to
+    # percolation with the volume balance intact.
+    from pnm_petsc.solver.coupling import CoupledNewton
+
+    seen, relax = [], CoupledNewton._relax
+
+    def recorded(self, start):
+        its = relax(self, start)
+        seen.append((self.reached[0], self.relax_log, self._true_norm() / self.sim.mech.F0))
+        return its
+
+    monkeypatch.setattr(CoupledNewton, "_relax", recorded)
+    sim = Simulation(Config.from_dict(dict(Nx=16, Ny=16, lam=0.3, seed=3, E_star=15e3,
+                                           couple_anderson=10)), PETSc.COMM_WORLD)
+    summary = sim.run()
+    assert summary["percolated"] and summary["couple_snapped"] == len(seen) == 1
+    lam, (steps, f_end, moved), f_again = seen[0]
+    assert 0.0 < lam < 1.0  # the continuation stopped short of the load
+    assert steps < CoupledNewton.RELAX_STEPS and moved > 1.0  # a jump of several h0
+    assert f_end <= CoupledNewton.ATOL and f_again <= CoupledNewton.ATOL
+    assert summary["volume_error_max"] < 1e-12
+
+
 def test_the_stop_message_says_what_the_evidence_shows():
     # A meniscus switch within the last increment, growing rates (a fold), or neither.
     end = Simulation._branch_end
@@ -216,6 +257,10 @@ def test_the_stop_message_says_what_the_evidence_shows():
     assert "folds there" in fold and "grew" in fold and "switch" not in fold
     either = end(0.5, [0.1, 0.1], "", (0, 7, 0.001))
     assert "folds there" in either and "switch of contacts or menisci" in either
+    assert "settle" not in either
+    relaxed = end(0.5, [0.1, 0.1], "", (0, 7, 0.001), "500 pseudo-time steps ...")
+    assert relaxed.startswith(either) and relaxed.endswith(
+        "the solid does not settle either (overdamped relaxation: 500 pseudo-time steps ...)")
 
 
 def test_snes_options_prefix_and_failure_is_loud():

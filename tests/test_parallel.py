@@ -125,10 +125,11 @@ def test_energy_line_search_same_answer_on_two_ranks(tmp_path):
 @pytest.mark.mpi
 def test_continuation_stops_at_the_same_place_on_two_ranks(tmp_path):
     # The soft network of test_coupling's stop (E* = 12 kPa, step 7): the continuation of
-    # the coupled Newton ends at the same fraction of the load, at the same contact.
+    # the coupled Newton ends at the same fraction of the load, at the same contact (with
+    # the relaxation past that end, which would go on from there, switched off).
     args = ["run", "runs/cases/A.toml", "--set", "Nx=16", "--set", "Ny=16", "--set", "lam=0.3",
             "--set", "seed=7", "--set", "E_star=12e3", "--set", "couple_anderson=10",
-            "--set", "snapshot_pv=0", "--progress", "0"]
+            "--set", "snapshot_pv=0", "--progress", "0", "-couple_relax_max_it", "0"]
     where = {}
     for n in (1, 2):
         path = tmp_path / f"n{n}.h5"
@@ -141,6 +142,25 @@ def test_continuation_stops_at_the_same_place_on_two_ranks(tmp_path):
         assert m, error
         where[n] = m.groups()
     assert where[1] == where[2]
+
+
+@pytest.mark.mpi
+def test_a_snap_past_the_end_of_the_path_is_the_same_on_two_ranks(tmp_path):
+    # test_coupling's snap (E* = 15 kPa, seed 3): the relaxation past the end of the path
+    # of equilibria lands on the same equilibrium on 1 and 2 ranks (model note 15).
+    args = ["run", "runs/cases/A.toml", "--set", "Nx=16", "--set", "Ny=16", "--set", "lam=0.3",
+            "--set", "seed=3", "--set", "E_star=15e3", "--set", "couple_anderson=10",
+            "--set", "snapshot_pv=0", "--progress", "0"]
+    out = {}
+    for n in (1, 2):
+        path = tmp_path / f"n{n}.h5"
+        run_cli([*args, "--out", str(path)], np=n)
+        with h5py.File(path, "r") as f:
+            out[n] = (int(f["summary"].attrs["couple_snapped"]),
+                      f["timeseries/P_inj"][...], f["checkpoint/u"][...])
+    assert out[1][0] == out[2][0] == 1
+    np.testing.assert_allclose(out[2][1], out[1][1], rtol=1e-8)
+    np.testing.assert_allclose(out[2][2], out[1][2], rtol=0, atol=1e-8 * np.abs(out[1][2]).max())
 
 
 @pytest.mark.mpi

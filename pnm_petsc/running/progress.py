@@ -55,6 +55,8 @@ ROWS = (
     ("Fc_Fsk", "capillary / skeletal force Fc/Fsk", ".4g"),
     ("volume_error_max", "max volume balance error", ".2e"),
     ("couple_maxed", "steps at couple_max_it", "d"),
+    ("couple_newton", "steps by the coupled Newton", "d"),
+    ("couple_snapped", "of those, snaps past a path's end", "d"),
     ("wall_s", "wall time (s)", ".1f"),
     ("ranks", "ranks", "d"),
 )

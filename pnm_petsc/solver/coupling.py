@@ -15,7 +15,10 @@ the pressure of each position pushes to the other, README model notes 12 and 13)
 :class:`CoupledNewton` solves the force balance with the pressure eliminated: the residual
 at a displacement ``u`` is the solid's force balance under the pressure solved on the radii
 of ``u``, so the pressure's dependence on ``u`` is inside the Newton step (matrix-free,
-``-couple_snes_mf_operator``, preconditioned by the solid's own Jacobian).
+``-couple_snes_mf_operator``, preconditioned by the solid's own Jacobian). Where even its
+continuation finds the path of equilibria from the last step ending short of the step's
+load, :meth:`CoupledNewton._relax` lets the solid snap: a damped relaxation at the step's
+load to the equilibrium it reaches (README model note 15).
 """
 
 import numpy as np
@@ -135,6 +138,14 @@ class CoupledNewton:
         self.its_total = self.solves = self.set_changes = self.residuals = 0
         self.continued = 0  # solves that went on by continuation
         self.lam, self.f_start = 1.0, None  # the continuation's load factor and base force
+        # pseudo-time relaxation (see _relax): shift sigma K0 towards the anchor displacement
+        self.shift, self._anchor = 0.0, mech.u.duplicate()
+        self.relaxed = 0  # solves that ended by relaxation past the branch's end
+        self.snapped = False  # did the last solve?
+        self.relax_log = None  # (pseudo steps, |F| / F(h0), displacement) of the last one
+        opts = PETSc.Options("couple_")
+        self.relax_max_it = opts.getInt("relax_max_it", self.RELAX_STEPS)  # 0: no relaxation
+        self.relax_monitor = opts.getBool("relax_monitor", False)
         self.reached = None  # after a failed continuation: how far it got (see solve)
 
     def _residual(self, snes, X, F):
@@ -159,9 +170,15 @@ class CoupledNewton:
             mech.force *= self.lam
             mech.force += (1.0 - self.lam) * self.f_start
         mech.residual_at(X, F)
+        if self.shift:
+            F.axpy(self.shift * mech.K0, X)
+            F.axpy(-self.shift * mech.K0, self._anchor)
 
     def _jacobian(self, snes, X, J, P):
-        self.sim.mech.jacobian_at(X)
+        mech = self.sim.mech
+        mech.jacobian_at(X)
+        if self.shift:
+            P.shift(self.shift * mech.K0)
         if J != P:
             J.assemble()
 
@@ -185,7 +202,11 @@ class CoupledNewton:
         contacts or menisci with no equilibrium beyond it): ``self.reached`` then holds
         ``(lam, |du/dlam| of the last increments, the closed contact that opens first if
         the last increment's path goes on, (meniscus-set changes, pressure solves,
-        increment) of the last attempt))`` for the message.
+        increment) of the last attempt))`` for the message. From there the solid is
+        relaxed at the step's load (:meth:`_relax`, up to ``-couple_relax_max_it``
+        pseudo-time steps); if that reaches an equilibrium the solve returns it
+        (``self.snapped``), otherwise ``self.reached`` gains the relaxation's account
+        (empty if it was switched off) and the solve raises.
 
         Parameters
         ----------
@@ -209,7 +230,7 @@ class CoupledNewton:
             With the converged reason and the iteration counts of the last attempt.
         """
         sim, mech = self.sim, self.sim.mech
-        self.set_changes, self.reached = 0, None
+        self.set_changes, self.reached, self.snapped = 0, None, False
         self.f_start = f_start
         its = 0
         try:
@@ -238,6 +259,18 @@ class CoupledNewton:
                         self.reached = (lam, rates[-3:],
                                         mech.next_to_open(self.X, self._before, step)[0],
                                         switches)
+                        try:
+                            if not self.relax_max_it:
+                                raise ConvergenceError("relaxation", 0, 0, "")
+                            its += self._relax(good)
+                        except ConvergenceError as stuck:
+                            its += stuck.iterations
+                            self.X.setArray(good)
+                            self.reached += (stuck.detail,)  # "": not tried
+                        else:
+                            self.relaxed += 1
+                            self.snapped = True
+                            break
                         raise ConvergenceError(
                             direct.solver, direct.reason, its,
                             f"{direct.detail}; continued from the step's start, the "
@@ -257,6 +290,105 @@ class CoupledNewton:
         r, sim.h = mech.radii(sim.r0)
         sim.set_radii(r)
         return self.result, its
+
+    #: Relaxation past a branch's end (see :meth:`_relax`): the first pseudo-time shift
+    #: (units of K(h0) per displacement: a step as stiff as one more contact at h0), the
+    #: pseudo steps at most, Newton iterations a step, and the shift past which the steps
+    #: move nothing.
+    RELAX_SHIFT = 1.0
+    RELAX_STEPS = 500
+    RELAX_NEWTON_IT = 10
+    RELAX_SHIFT_MAX = 1e8
+    RELAX_SHIFT_MIN = 1e-6
+
+    def _true_norm(self):
+        """|F| at ``self.X``, the step's full load, no pseudo-time term (a pressure solve)."""
+        self.lam, self.shift = 1.0, 0.0
+        self._residual(None, self.X, self.F)
+        return self.F.norm()
+
+    def _relax(self, start):
+        """Overdamped relaxation at the step's load from ``start`` to an equilibrium.
+
+        Pseudo-transient continuation (Kelley and Keyes 1998): each pseudo-time step is a
+        backward-Euler step of ``sigma K(h0) du/dtau = -F(u)``, solved by a few Newton
+        iterations on ``F(u) + sigma K(h0) (u - u_k)``. ``sigma`` halves after a step that
+        converged (times ``|F_(k+1)| / |F_k|`` where that grew: switched evolution
+        relaxation) and grows tenfold after one that did not, so the steps grow into
+        Newton's as the state settles; below :attr:`RELAX_SHIFT_MIN` Newton proper is
+        tried. Where the quasi-static path of equilibria ends (a fold, where the solid
+        snaps; a switch Newton cannot cross) this is the jump of a damped solid, to the
+        equilibrium its descent reaches (README model note 15).
+
+        Returns
+        -------
+        int
+            Newton iterations.
+
+        Raises
+        ------
+        ConvergenceError
+            No equilibrium within :attr:`RELAX_STEPS` pseudo-time steps; its detail says
+            how far |F| fell, how far the solid moved, and where the residual is largest.
+        """
+        mech, h0, comm = self.sim.mech, self.sim.cfg.h0, self.sim.lat.mpi
+        self.X.setArray(start)
+        fnorm = first = lowest = self._true_norm()
+        sigma, its, moved, k = self.RELAX_SHIFT, 0, 0.0, 0
+        self.relax_log = None
+        while k < self.relax_max_it and sigma <= self.RELAX_SHIFT_MAX:
+            k += 1
+            self.X.copy(self._anchor)
+            self.shift = sigma
+            try:
+                self.snes.setTolerances(max_it=self.RELAX_NEWTON_IT)
+                self.snes.solve(None, self.X)
+            finally:
+                self.shift = 0.0
+                self.snes.setTolerances(max_it=self.max_it)
+            its += self.snes.getIterationNumber()
+            reason = self.snes.getConvergedReason()
+            new = self._true_norm()
+            if not np.isfinite(new) or new >= 1e9 * mech.F0:
+                # past a physical limit (a spring contracted past 2a): shorter steps
+                self._anchor.copy(self.X)
+                sigma *= 10.0
+                continue
+            moved = comm.allreduce(float(np.max(np.abs(self.X.getArray(readonly=True) - start),
+                                                initial=0.0)), op=MPI.MAX) / h0
+            if self.relax_monitor:
+                PETSc.Sys.Print(f"  relax {k}: shift {sigma:.3e} K(h0), |F| "
+                                f"{new / mech.F0:.3e} F(h0), moved {moved:.4g} h0, "
+                                f"reason {reason}", comm=self.X.getComm())
+            lowest = min(lowest, new)
+            if new <= self.ATOL * mech.F0:
+                self.relax_log = (k, new / mech.F0, moved)
+                return its
+            # longer steps while they converge; shorter where |F| grows fast, or after a
+            # step that did not converge
+            sigma *= 0.5 * max(1.0, new / fnorm) if reason > 0 else 10.0
+            fnorm = new
+            if sigma < self.RELAX_SHIFT_MIN:
+                here = self.X.getArray(readonly=True).copy()
+                try:
+                    its += self._newton(1.0)
+                except ConvergenceError as exc:
+                    its += exc.iterations
+                    self.X.setArray(here)
+                    sigma = 1e3 * self.RELAX_SHIFT_MIN  # some pseudo steps before the next
+                else:
+                    self.relax_log = (k, self._true_norm() / mech.F0, moved)
+                    return its
+        self._true_norm()  # the residual where it ended, for the message
+        where = mech.worst_residual(self.X, self.F, "it finds no position where that "
+                                    "pressure's force vanishes")
+        self.relax_log = (k, fnorm / mech.F0, moved)
+        raise ConvergenceError(
+            "coupled relaxation (couple_ SNES)", reason, its,
+            f"{k} pseudo-time steps at the step's load from |F| = {first / mech.F0:.3g} "
+            f"F(h0) get |F| down to {lowest / mech.F0:.3g} F(h0) at best and end at "
+            f"{fnorm / mech.F0:.3g} F(h0), the solid having moved up to {moved:.3g} h0; "
+            f"{where}")
 
     def _direct(self, *starts):
         """Newton at the step's load from each start in turn (None: skipped) until one
@@ -294,5 +426,5 @@ class CoupledNewton:
     def destroy(self):
         """Free the PETSc objects."""
         self._release_defaults()
-        for obj in (self.snes, self.F, self.X, self._before):
+        for obj in (self.snes, self.F, self.X, self._before, self._anchor):
             obj.destroy()

@@ -61,16 +61,23 @@ class SolidDiagnosis:
     def _worst_residual(self):
         """Where the residual of the last solve is largest (collective), for messages."""
         self.snes.computeFunction(self.u, self._F)
-        R = np.abs(grid_view(self._F.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny))
+        return self.worst_residual(self.u, self._F, "Newton did not carry it to the next "
+                                   "contact")
+
+    def worst_residual(self, X, F, unheld):
+        """Where the residual ``F`` at displacement ``X`` is largest, in words (collective).
+
+        ``unheld`` ends the sentence when no contact holds that node on that axis.
+        """
+        R = np.abs(grid_view(F.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny))
         val, idx = self._global_argmax(R)
-        H, S = self._axis_stiffness(self.u)
+        H, S = self._axis_stiffness(X)
         text = ""
         if idx is not None:
             text = self._describe(idx, H, S, f"largest residual {val / self.F0:.3g} F(h0) on")
             if S[idx] < self.WEAK * self.K0:
                 text += (": no contact holds it on that axis, so the pore pressure alone "
-                         "pushes it across the open gap and Newton did not carry it to the "
-                         "next contact")
+                         f"pushes it across the open gap and {unheld}")
         return self._first(text)
 
     def next_to_open(self, X, X_before, dlam):

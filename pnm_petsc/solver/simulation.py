@@ -77,6 +77,7 @@ class RunRecord:
     couple_unmixed: int = 0
     couple_relaxed: int = 0  # steps whose loop had to relax (model note 13)
     couple_newton: int = 0  # steps solved by the coupled Newton (model note 13)
+    couple_snapped: int = 0  # of those, steps past the end of a path of equilibria (note 15)
 
 
 class Simulation:
@@ -290,6 +291,7 @@ class Simulation:
                 self.P_inj = res.P_inj
             else:
                 self.record.couple_newton += 1
+                self.record.couple_snapped += self._coupled.snapped
                 return res, k + its, ksp, snes
         if no_solid is not None:
             if self.mech.mindlin:
@@ -316,13 +318,22 @@ class Simulation:
         return res, cfg.couple_max_it, ksp, snes
 
     @staticmethod
-    def _branch_end(lam, rates, weakest, switches=(0, 0, 0.0)):
-        """Why the continuation of the coupled Newton stopped at ``lam`` (model note 13).
+    def _branch_end(lam, rates, weakest, switches=(0, 0, 0.0), relaxed=""):
+        """Why the continuation of the coupled Newton stopped at ``lam`` (model note 13),
+        and (``relaxed``) why the relaxation from there found no equilibrium either (model
+        note 15).
 
         The evidence decides the wording: a meniscus set that changed within the last,
         smallest increment is a switch (a kink of the residual Newton did not cross);
         displacement rates that grew are a fold; otherwise both stay possible.
         """
+        return Simulation._path_end(lam, rates, weakest, switches) + (
+            f"; let go at the step's load from there, the solid does not settle either "
+            f"(overdamped relaxation: {relaxed})" if relaxed else "")
+
+    @staticmethod
+    def _path_end(lam, rates, weakest, switches):
+        """The continuation's part of :meth:`_branch_end`."""
         text = (f": the equilibria connected to the step's start end at {lam:.3g} of the way "
                 f"from the pore-pressure force of the last equilibrium to this step's (Newton "
                 f"finds none within {CoupledNewton.LAM_MIN:g} beyond it")
@@ -615,7 +626,7 @@ class Simulation:
             n_open_max=int(ser["n_open"].max(initial=0)),
             volume_error_max=float(ser["volume_error"].max(initial=0.0)),
             couple_maxed=rec.couple_maxed, couple_relaxed=rec.couple_relaxed,
-            couple_newton=rec.couple_newton,
+            couple_newton=rec.couple_newton, couple_snapped=rec.couple_snapped,
             wall_s=self._wall_total(), ranks=self.lat.mpi.size,
         )
 
@@ -632,7 +643,8 @@ class Simulation:
                        percolated=self.percolated, next_snapshot=self._next_snapshot,
                        couple_maxed=self.record.couple_maxed,
                        couple_relaxed=self.record.couple_relaxed,
-                       couple_newton=self.record.couple_newton, wall_before=self._wall_total(),
+                       couple_newton=self.record.couple_newton,
+                       couple_snapped=self.record.couple_snapped, wall_before=self._wall_total(),
                        **perc)
         own = (lat.nx, lat.ny)
         fields = dict(
@@ -672,6 +684,7 @@ class Simulation:
             self.record.couple_maxed = int(a["couple_maxed"])
             self.record.couple_relaxed = int(a.get("couple_relaxed", 0))  # older files: 0
             self.record.couple_newton = int(a.get("couple_newton", 0))
+            self.record.couple_snapped = int(a.get("couple_snapped", 0))
             self.record.percolation = {k[5:]: (int(v) if k == "perc_step" else float(v))
                                        for k, v in a.items() if k.startswith("perc_")}
             self.kind[...] = io.read(f, "checkpoint/kind", "pore")

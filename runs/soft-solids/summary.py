@@ -23,7 +23,7 @@ def row(path):
             maxed=int(s.get("couple_maxed", -1)),
             S_p=float(s.get("S_p", np.nan)), u_max=float(s.get("u_max", np.nan)),
             n_open=int(s.get("n_open_max", -1)), error=str(s.get("error", "")),
-            newton=int(s.get("couple_newton", -1)))
+            newton=int(s.get("couple_newton", -1)), snapped=int(s.get("couple_snapped", 0)))
 
 
 #: The diagnoses a stop can end with (README model note 13), most specific first.
@@ -47,7 +47,7 @@ def outcome(r):
         m = re.search(pattern, err)
         if m:
             found = f"stop at step {where.group(1) if where else '?'}: {text.format(*m.groups())}"
-            return found + evidence(err)
+            return found + evidence(err) + relaxation(err)
     return err[:150]
 
 
@@ -62,18 +62,31 @@ def evidence(err):
     return ""
 
 
+def relaxation(err):
+    """How far the relaxation past the path's end got (model note 15), in a few words."""
+    m = re.search(r"get \|F\| down to ([0-9.e+-]+) F\(h0\) at best.*?moved up to ([0-9.e+-]+) "
+                  r"h0", err)
+    if not m:
+        return ""
+    text = f"; relaxed: force residual >= {m.group(1)} F(h0), moved {m.group(2)} h0"
+    if "no contact holds it on that axis" in err.split("overdamped relaxation")[-1]:
+        text += ", a particle no contact holds"
+    return text
+
+
 
 def main(out):
     rows = sorted((row(p) for p in glob.glob(os.path.join(out, "*.h5"))),
                   key=lambda r: (r["law"] != "normal", -r["E"]))
     print("| contact | E* (kPa) | outcome | steps | wall (s) | coupling its/step (max) | "
-          "mechanics Newton its/step | steps by coupled Newton | steps at couple_max_it | S_p | "
-          "u_max (um) | open contacts (max) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "mechanics Newton its/step | steps by coupled Newton | of those, snaps (note 15) | "
+          "steps at couple_max_it | S_p | u_max (um) | open contacts (max) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         # the whole text of a stop is in the log and the run file's /summary error
         print(f"| {r['law']} | {r['E'] / 1e3:g} | {outcome(r)} | {r['steps']} | {r['wall']:.0f} | "
-              f"{r['its']:.2f} ({r['its_max']}) | {r['snes']:.2f} | {r['newton']} | {r['maxed']} | "
+              f"{r['its']:.2f} ({r['its_max']}) | {r['snes']:.2f} | {r['newton']} | "
+              f"{r['snapped']} | {r['maxed']} | "
               f"{r['S_p']:.4f} | {r['u_max'] * 1e6:.1f} | {r['n_open']} |")
 
 
