@@ -144,7 +144,7 @@ class CoupledNewton:
         self.snapped = False  # did the last solve?
         self.relax_log = None  # (pseudo steps, |F| / F(h0), displacement) of the last one
         opts = PETSc.Options("couple_")
-        self.relax_max_it = opts.getInt("relax_max_it", self.RELAX_STEPS)  # 0: no relaxation
+        self.relax_max_it = opts.getInt("relax_max_it", self.RELAX_STEPS)  # <= 0: none
         self.relax_monitor = opts.getBool("relax_monitor", False)
         self.reached = None  # after a failed continuation: how far it got (see solve)
 
@@ -260,7 +260,7 @@ class CoupledNewton:
                                         mech.next_to_open(self.X, self._before, step)[0],
                                         switches)
                         try:
-                            if not self.relax_max_it:
+                            if self.relax_max_it <= 0:
                                 raise ConvergenceError("relaxation", 0, 0, "")
                             its += self._relax(good)
                         except ConvergenceError as stuck:
