@@ -328,7 +328,8 @@ class CoupledNewton:
         Raises
         ------
         ConvergenceError
-            No equilibrium within :attr:`RELAX_STEPS` pseudo-time steps; its detail says
+            No equilibrium within ``-couple_relax_max_it`` (default :attr:`RELAX_STEPS`)
+            pseudo-time steps; its detail says
             how far |F| fell, how far the solid moved, and where the residual is largest.
         """
         mech, h0, comm = self.sim.mech, self.sim.cfg.h0, self.sim.lat.mpi
