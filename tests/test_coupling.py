@@ -207,7 +207,7 @@ def test_a_stop_says_where_the_equilibrium_path_ends():
     # relaxation ran its course without reaching an equilibrium, and the message says so
     steps, f_end, moved = cn.relax_log
     assert steps == cn.relax_max_it == 5 and f_end > 1e3 * cn.ATOL and moved > 0.1
-    assert f"{steps} pseudo-time steps" in relaxed and cn.relaxed == 0
+    assert f"{steps} pseudo-time steps" in relaxed
     assert sim.record.couple_snapped == 0
     # the last attempt: an increment below 2e-3 of the way, no meniscus switch within it
     assert 0.0 < dlam < 2e-3 and solves >= 1 and changed == 0

@@ -140,7 +140,6 @@ class CoupledNewton:
         self.lam, self.f_start = 1.0, None  # the continuation's load factor and base force
         # pseudo-time relaxation (see _relax): shift sigma K0 towards the anchor displacement
         self.shift, self._anchor = 0.0, mech.u.duplicate()
-        self.relaxed = 0  # solves that ended by relaxation past the branch's end
         self.snapped = False  # did the last solve?
         self.relax_log = None  # (pseudo steps, |F| / F(h0), displacement) of the last one
         opts = PETSc.Options("couple_")
@@ -259,26 +258,19 @@ class CoupledNewton:
                         self.reached = (lam, rates[-3:],
                                         mech.next_to_open(self.X, self._before, step)[0],
                                         switches)
-                        try:
-                            if self.relax_max_it <= 0:
-                                raise ConvergenceError("relaxation", 0, 0, "")
-                            its += self._relax(good)
-                        except ConvergenceError as stuck:
-                            its += stuck.iterations
-                            self.X.setArray(good)
-                            self.reached += (stuck.detail,)  # "": not tried
-                        else:
-                            self.relaxed += 1
+                        snap_its, why_not = self._snap(good)
+                        its += snap_its
+                        if why_not is None:
                             self.snapped = True
                             break
+                        self.reached += (why_not,)
                         raise ConvergenceError(
                             direct.solver, direct.reason, its,
                             f"{direct.detail}; continued from the step's start, the "
                             f"equilibrium branch ends at lam = {lam:.4g}") from exc
                     continue
                 now = self.X.getArray(readonly=True)
-                move = sim.lat.mpi.allreduce(float(np.max(np.abs(now - good), initial=0.0)),
-                                             op=MPI.MAX)
+                move = self._largest_move(now, good)
                 rates.append(move / (target - lam) / sim.cfg.h0)
                 before, good, step, lam = good, now.copy(), target - lam, target
                 dlam *= 2.0
@@ -300,6 +292,23 @@ class CoupledNewton:
     RELAX_NEWTON_IT = 10
     RELAX_SHIFT_MAX = 1e8
     RELAX_SHIFT_MIN = 1e-6
+
+    def _largest_move(self, u, u_from):
+        """``max |u - u_from|`` over all ranks (blocks of this rank given)."""
+        return self.sim.lat.mpi.allreduce(float(np.max(np.abs(u - u_from), initial=0.0)),
+                                          op=MPI.MAX)
+
+    def _snap(self, good):
+        """Relax from the branch's end ``good`` (:meth:`_relax`): ``(iterations, why not)``,
+        ``why not`` None where it reached an equilibrium, "" where it is switched off
+        (``-couple_relax_max_it 0``); otherwise ``self.X`` is back at ``good``."""
+        if self.relax_max_it <= 0:
+            return 0, ""
+        try:
+            return self._relax(good), None
+        except ConvergenceError as stuck:
+            self.X.setArray(good)
+            return stuck.iterations, stuck.detail
 
     def _true_norm(self):
         """|F| at ``self.X``, the step's full load, no pseudo-time term (a pressure solve)."""
@@ -332,7 +341,7 @@ class CoupledNewton:
             pseudo-time steps; its detail says
             how far |F| fell, how far the solid moved, and where the residual is largest.
         """
-        mech, h0, comm = self.sim.mech, self.sim.cfg.h0, self.sim.lat.mpi
+        mech, h0 = self.sim.mech, self.sim.cfg.h0
         self.X.setArray(start)
         fnorm = first = lowest = self._true_norm()
         sigma, its, moved, k = self.RELAX_SHIFT, 0, 0.0, 0
@@ -355,8 +364,7 @@ class CoupledNewton:
                 self._anchor.copy(self.X)
                 sigma *= 10.0
                 continue
-            moved = comm.allreduce(float(np.max(np.abs(self.X.getArray(readonly=True) - start),
-                                                initial=0.0)), op=MPI.MAX) / h0
+            moved = self._largest_move(self.X.getArray(readonly=True), start) / h0
             if self.relax_monitor:
                 PETSc.Sys.Print(f"  relax {k}: shift {sigma:.3e} K(h0), |F| "
                                 f"{new / mech.F0:.3e} F(h0), moved {moved:.4g} h0, "
