@@ -439,11 +439,14 @@ def test_anderson_falls_back_to_the_last_equilibrium(monkeypatch):
 
     monkeypatch.setattr(simulation, "ANDERSON_RESET_ON_SWITCH", False)
     sim = _soft_15kpa(couple_relax=False, couple_newton=False)
+    unmixed, unmix = [], sim._unmix
+    # counted here: the step that stops the run is no step, so its counts are not kept
+    monkeypatch.setattr(sim, "_unmix", lambda *a: unmixed.append(sim.step) or unmix(*a))
     # The diagnosis names the node and why (it crosses an open gap, or the loop oscillates).
     with pytest.raises(PhysicsError, match="coupling loop cannot converge: .* node "
                                            r"\(11, 8\).* (open gap|oscillates)"):
         sim.run()
-    assert sim.record.couple_unmixed >= 1
+    assert unmixed
     assert sim.step > 50 and max(sim.record.series["volume_error"]) < 1e-12
 
 
@@ -453,10 +456,20 @@ def test_relaxing_the_loop_does_not_get_past_the_soft_solid_stop():
     from pnm_petsc.model.errors import PhysicsError
 
     sim = _soft_15kpa(couple_newton=False)
+    at_start, couple = {}, sim.couple
+
+    def counted_couple():
+        at_start.update(sim.record.counts())
+        return couple()
+
+    sim.couple = counted_couple
     with pytest.raises(PhysicsError, match=r"coupling loop cannot converge \(relaxed down to "
                                            r"0.0625\): .* node \(1[01], 8\).* "
                                            r"(open gap|oscillates)"):
         sim.run()
+    # The failed step was relaxed and hit couple_max_it, but it is no step: the run file
+    # written now counts only the steps done, which a restart from it does not redo.
+    assert sim.record.counts() == at_start
     assert sim.record.couple_relaxed >= 1
     assert sim.step > 50 and max(sim.record.series["volume_error"]) < 1e-12
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from mpi4py import MPI
 
-from ..model.errors import ConvergenceError, PhysicsError
+from ..model.errors import ConvergenceError, PhysicsError, PnmError
 from ..model.physics import skeletal_force
 from .coupling import Anderson, CoupledNewton
 from .lattice import Lattice, grid_view, initial_radii
@@ -78,6 +78,18 @@ class RunRecord:
     couple_relaxed: int = 0  # steps whose loop had to relax (model note 13)
     couple_newton: int = 0  # steps solved by the coupled Newton (model note 13)
     couple_snapped: int = 0  # of those, steps past the end of a path of equilibria (note 15)
+
+    COUNTS = ("couple_maxed", "couple_unmixed", "couple_relaxed", "couple_newton",
+              "couple_snapped")
+
+    def counts(self):
+        """The step counters, to restore with :meth:`set_counts`."""
+        return {k: getattr(self, k) for k in self.COUNTS}
+
+    def set_counts(self, counts):
+        """Put back the counters :meth:`counts` returned."""
+        for k, v in counts.items():
+            setattr(self, k, v)
 
 
 class Simulation:
@@ -436,7 +448,14 @@ class Simulation:
             self.pressure.refresh_preconditioner()
             if self.mech is not None:
                 self.mech.refresh_preconditioner()
-        res, its, ksp, snes = self.couple()
+        counts = self.record.counts()
+        try:
+            res, its, ksp, snes = self.couple()
+        except PnmError:
+            # A failed step is no step: its counts would be counted again by a restart
+            # from the run file written now (it redoes this step).
+            self.record.set_counts(counts)
+            raise
         self.p = res.p
         Vp, q = cfg.Vp, cfg.q
 
