@@ -101,9 +101,9 @@ def test_in_memory_result_equals_the_run_file(runs):
     assert isinstance(res, Result) and res.status == "complete" and res.path is None
     with pnm_petsc.RunFile(runs["path"]) as f:
         assert res.config == f.config
-        assert set(res.summary) == set(f.summary) - {"write_s"}
+        assert set(res.summary) == set(f.summary) - {"write_s", "rss_max_mb"}
         for k, v in f.summary.items():
-            if k not in ("wall_s", "write_s"):
+            if k not in ("wall_s", "write_s", "rss_max_mb"):
                 assert res.summary[k] == v or (v != v and res.summary[k] != res.summary[k]), k
         assert set(res.timeseries) == set(f.timeseries)
         for k in f.timeseries:

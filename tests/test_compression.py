@@ -28,7 +28,7 @@ CASE = ["run", "runs/cases/small.toml", "--set", f"Nx={N}", "--set", f"Ny={N}", 
         "--set", "lam=0.4", "--set", "seed=3"]
 REAL = ("s", "p", "u", "r_x", "r_y")
 FLAGS = ("trapped", "open_x", "open_y")
-VOLATILE = ("provenance", "wall_s", "wall_before", "write_s", "@ranks")
+VOLATILE = ("provenance", "wall_s", "wall_before", "write_s", "rss_max_mb", "@ranks")
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ CASE = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--s
         "haines_drop=0.001", "--set", "stop=pv:0.6", "--set", "fill_tol=0", "--progress", "0"]
 # Solver diagnostics: legitimately differ with the rank count (another preconditioner).
 DIAGNOSTICS = {"ksp_its", "snes_its", "coupling_its", "flux_error", "volume_error"}
-RANK_DEPENDENT_SUMMARY = {"wall_s", "write_s", "ranks", "volume_error_max"}
+RANK_DEPENDENT_SUMMARY = {"wall_s", "write_s", "rss_max_mb", "ranks", "volume_error_max"}
 
 
 @pytest.fixture(scope="module")
@@ -302,6 +302,14 @@ def _close(a, b, name, rtol=1e-8):
 def _rtol(snap, name):
     """Values that agree to 1e-8 may round to neighbouring float32s: allow one ulp."""
     return 1e-8 if snap.dtype(name).itemsize == 8 else 1e-8 + 2.0 ** -23
+
+
+def test_peak_memory_of_the_largest_rank_is_recorded(run1, run2):
+    # What a job script must request, in MB: a PETSc + numpy process on a small network
+    # takes tens of MB (KiB or bytes unconverted would be far outside).
+    with RunFile(run1) as r1, RunFile(run2) as r2:
+        for r in (r1, r2):
+            assert 20.0 < r.summary["rss_max_mb"] < 4096.0
 
 
 def test_one_and_two_ranks_read_the_same(run1, run2):

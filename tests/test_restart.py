@@ -35,7 +35,7 @@ def _walk(f):
 def _compare(a, b, rtol, skip=()):
     with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
         da, db = _walk(fa), _walk(fb)
-    volatile = ("provenance", "wall_s", "wall_before", "write_s", "@ranks")
+    volatile = ("provenance", "wall_s", "wall_before", "write_s", "rss_max_mb", "@ranks")
     keys = [k for k in da if not any(v in k for v in volatile) and
             not any(k.endswith(s) for s in skip)]
     assert set(keys) <= set(db), set(keys) - set(db)

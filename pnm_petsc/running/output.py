@@ -19,6 +19,7 @@ float64, so a restart continues from exactly the state it saved.
 """
 
 import os
+import resource
 import shutil
 import time
 from functools import wraps
@@ -208,7 +209,8 @@ class RunWriter:
         self.io.write(self.h5, "pores", "t_invaded", "pore", sim.t_invaded)
         write_s = self.mpi.bcast(self.seconds)
         self._attrs("summary", {**summary, "version": __version__, "status": status,
-                                "error": error, "write_s": write_s})
+                                "error": error, "write_s": write_s,
+                                "rss_max_mb": peak_memory_mb(self.mpi)})
         state, fields = sim.checkpoint_state()
         self._group("checkpoint")
         self._attrs("checkpoint", state)
@@ -248,6 +250,16 @@ class RunWriter:
         if remove and self.rank == 0 and os.path.exists(self.partial):
             os.remove(self.partial)
         self.mpi.Barrier()
+
+
+def peak_memory_mb(mpi):
+    """Peak resident memory of the largest rank of this process group, in MB (what a
+    job script's memory request must cover; after a restart, since the restart)."""
+    from mpi4py import MPI
+
+    # ru_maxrss is in KiB on Linux
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return float(mpi.allreduce(own, op=MPI.MAX))
 
 
 def _now():
