@@ -38,29 +38,78 @@ def reference(cases, ranks, n_pores):
     return max(pool, key=lambda c: c["n_pores"]) if pool else None
 
 
+def front_rate(c):
+    """``c`` of ``dI = c sqrt(I)``: pores a step while every filling pore completes in the step.
+
+    Until the front has about ``fill_batch`` flowing menisci a step fills all of them (the
+    rest of the batch has nothing to fill, README model note 3), and a compact cluster's
+    front grows as the square root of its size ``I``. Fitted (median) on the second half of
+    a capped run's steps if they are all such steps, else None.
+    """
+    I = np.asarray(c["series"]["S"], dtype=float) * c["n_pores"]
+    if I.size < 4:
+        return None
+    before = np.concatenate([[I[0]], I[:-1]])
+    dI = I - before
+    half = slice(I.size // 2, None)
+    if not np.all(dI[half] < 0.8 * c["fill_batch"]):
+        return None
+    return float(np.median(dI[half] / np.sqrt(np.maximum(before[half], 1.0))))
+
+
+def expected_steps(c, ref):
+    """Steps to percolation of a capped case: a front-limited phase, then the batches.
+
+    With ``b = fill_batch / k`` pores a step once the batch is the limit (``k`` the
+    reference's steps over ``S_p N / fill_batch``), steps fill ``c sqrt(I)`` pores
+    (:func:`front_rate`) until ``c sqrt(I) = b``, at ``I_b = (b / c)^2``, and ``b`` pores
+    from there to ``I_p = S_p N`` (``S_p`` of the reference):
+    ``steps = n + 2 (sqrt(min(I_b, I_p)) - sqrt(I_n)) / c + max(0, I_p - I_b) / b``.
+    Without a front-limited phase (its steps fill their batch) it is ``I_p / b``.
+
+    Returns
+    -------
+    steps, k, rate : float, float, float or None
+    """
+    k = ref["steps"] / (ref["S_p"] * ref["n_pores"] / ref["fill_batch"])
+    I_p = ref["S_p"] * c["n_pores"]
+    rate = front_rate(c)
+    if rate is None or rate <= 0:
+        return I_p / (c["fill_batch"] / k), k, None
+    I_n = float(c["series"]["S"][-1]) * c["n_pores"]
+    return c["steps"] + steps_between(I_n, I_p, c["fill_batch"] / k, rate), k, rate
+
+
+def steps_between(I_from, I_to, b, rate):
+    """Steps from ``I_from`` to ``I_to`` invaded pores: ``rate sqrt(I)`` pores a step while
+    that is below ``b``, then ``b`` a step (see :func:`expected_steps`)."""
+    I_b = (b / rate) ** 2
+    front = 2.0 * max(0.0, math.sqrt(min(I_b, I_to)) - math.sqrt(min(I_from, I_b))) / rate
+    return front + max(0.0, I_to - max(I_b, I_from)) / b
+
+
 def percolation_time(c, cases):
     """``dict(T_p, steps, extrapolated, ...)`` for one main case (None entries if unknown).
 
-    A capped run's steps to percolation are ``k * S_p * N / fill_batch`` with ``S_p`` and the
-    calibration ``k = steps_p / (S_p N_ref / fill_batch_ref)`` of the reference run (see
-    `reference`); the time is the measured mean step time times that. The
-    reference's own step times give ``bias``: its mean over all steps divided by its mean
-    over the same leading fraction of steps the capped run covered (later steps cost more,
-    the cluster having grown), and ``T_p_corrected = T_p * bias``.
+    A capped run's steps to percolation come from :func:`expected_steps`, with ``S_p`` and
+    the calibration ``k`` of the reference run (see `reference`); the time is the measured
+    mean step time times that. The reference's own step times give ``bias``: its mean over
+    all steps divided by its mean over the same leading fraction of steps the capped run
+    covered (later steps cost more, the cluster having grown), and
+    ``T_p_corrected = T_p * bias``.
     """
     if c["percolated"]:
         return dict(T_p=c["loop_s"], steps=c["steps"], extrapolated=False)
     ref = reference(cases, c["ranks"], c["n_pores"])
     if ref is None or not ref["S_p"] > 0:
         return dict(T_p=None, steps=None, extrapolated=True, reference=None)
-    k = ref["steps"] / (ref["S_p"] * ref["n_pores"] / ref["fill_batch"])
-    steps = k * ref["S_p"] * c["n_pores"] / c["fill_batch"]
+    steps, k, rate = expected_steps(c, ref)
     T_p = _mean_step(c) * steps
     frac = min(1.0, c["steps"] / steps)
     lead = ref["step_times"][: max(1, math.ceil(frac * ref["steps"]))]
     bias = _mean_step(ref) / float(np.mean(lead))
     return dict(T_p=T_p, steps=steps, extrapolated=True, reference=ref["name"],
-                S_p_ref=ref["S_p"], k_ref=k, fraction_run=frac, bias=bias,
+                S_p_ref=ref["S_p"], k_ref=k, front_rate=rate, fraction_run=frac, bias=bias,
                 T_p_corrected=T_p * bias)
 
 

@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from analysis import TOP, split_fractions
+from analysis import TOP, front_rate, reference, split_fractions, steps_between
 
 
 def _f(x, fmt=".3g", none="-"):
@@ -74,10 +74,13 @@ def _main_table(cases, a):
             "setup s", "load avg before"]
     return ["## Time per step and to percolation", ""] + _table(head, rows) + [
         "Time to percolation is the sum of the step times. For capped runs it is extrapolated:"
-        " mean measured step time x expected steps, the expected steps being "
-        "`k S_p N / fill_batch` with `S_p` and the calibration `k` (actual steps over "
-        "`S_p N / fill_batch`, about 1) of the reference run: the same network on the other "
-        "rank count if it percolated, else the largest smaller one that did. The cost of a "
+        " mean measured step time x expected steps. Those are `k S_p N / fill_batch` with "
+        "`S_p` and the calibration `k` (actual steps over `S_p N / fill_batch`, about 1) of "
+        "the reference run (the same network on the other rank count if it percolated, else "
+        "the largest smaller one that did), plus the steps of the front-limited start: until "
+        "the front has `fill_batch / k` flowing menisci a step fills all of them and no more, "
+        "`c sqrt(I)` pores at `I` invaded, `c` fitted on the run's own steps "
+        "(`analysis.expected_steps`; at 1024 x 1024 that start is half the run). The cost of a "
         "step changes along a run (the cluster and its menisci grow); the factor in brackets "
         "is, on the reference run, its mean step time over its mean over the same leading "
         "fraction of steps, and the corrected value applies it. Peak memory is "
@@ -97,9 +100,12 @@ def _alpha(a):
             "alpha (median step)", "extrapolated sides"]
     return ["## Cost growth: T_p ~ N^alpha (N pores, log-log least squares)", ""] + \
         _table(head, rows) + [
-        "With `fill_batch` proportional to N the number of steps is about constant, so alpha"
-        " is the growth of the cost of one step; at a fixed `fill_batch` (e.g. 1) the steps "
-        "grow as N and the exponent is alpha + 1.", ""]
+        "With `fill_batch` proportional to N the number of steps would be constant if every "
+        "step filled its batch; it grows once the front-limited start (a step fills the "
+        "whole front, fewer pores than the batch) is a large part of the run, from "
+        "512 x 512 on, so alpha (T_p) exceeds the growth of the cost of one step (median "
+        "step). At a fixed `fill_batch` (e.g. 1) the steps grow as N and the exponent is "
+        "alpha + 1.", ""]
 
 
 def _solves(cases, a):
@@ -304,16 +310,48 @@ def projection(cases):
     return rows
 
 
+def projected_steps(cases, side=PROJECT_SIDE, per_batch=1024):
+    """Steps to percolation of case A on ``side x side`` at ``fill_batch = pores /
+    per_batch``: the front-limited start and then the batches (``analysis.steps_between``),
+    with the front rate of the largest capped case that measured one and ``S_p``, ``k`` of
+    the largest percolated case. ``(steps, rate, reference name, share of the invaded
+    pores invaded while the front limits the steps)``, or None."""
+    main = [c for c in cases if c.get("kind") == "main" and "error" not in c
+            and c.get("steps")]
+    rates = [(c["n_pores"], front_rate(c)) for c in main if not c["percolated"]]
+    rates = [r for r in rates if r[1]]
+    N = side * side
+    ref = reference(main, 2, N)
+    if not rates or ref is None or not ref["S_p"] > 0:
+        return None
+    rate = max(rates)[1]
+    k = ref["steps"] / (ref["S_p"] * ref["n_pores"] / ref["fill_batch"])
+    b = max(1, N // per_batch) / k
+    steps = steps_between(4.0, ref["S_p"] * N, b, rate)
+    return steps, rate, ref["name"], min(1.0, (b / rate) ** 2 / (ref["S_p"] * N))
+
+
 def _projection(cases):
     rows = projection(cases)
     if not rows:
         return []
     r0 = rows[0]
+    proj = projected_steps(cases)
+    n_steps = proj[0] if proj else 600.0
     head = ["ranks", "pores/rank", "compute s/step", "halo s/step", "reductions s/step",
-            "total s/step", "compute share", "to percolation at 600 steps (min)"]
+            "total s/step", "compute share", f"to percolation at {n_steps:.0f} steps (min)"]
     body = [[r["ranks"], r["pores_per_rank"], f"{r['compute_s']:.3g}", f"{r['halo_s']:.3g}",
              f"{r['reductions_s']:.3g}", f"{r['total_s']:.3g}", f"{100 * r['efficiency']:.0f} %",
-             f"{600 * r['total_s'] / 60:.0f}"] for r in rows]
+             f"{n_steps * r['total_s'] / 60:.0f}"] for r in rows]
+    if proj:
+        steps_text = (f"Steps at fill_batch = pores / 1024: about {proj[0]:.0f} to percolation "
+                      f"(`projected_steps`: a step fills the whole front, {proj[1]:.2f} sqrt(I) "
+                      f"pores at I invaded (fitted on the capped runs), until that reaches "
+                      f"the batch, which here is {100 * proj[3]:.0f} % of the invasion; S_p of "
+                      f"{proj[2]}). The steps grow as the side where the front limits them, "
+                      f"so a larger fill_batch does not shorten that part.")
+    else:
+        steps_text = "Steps: 600 assumed (no capped run measured its front)."
     ranks = ", ".join(map(str, PROJECT_RANKS))
     return [f"## Projection: {PROJECT_SIDE} x {PROJECT_SIDE} on {ranks} ranks (on paper, "
             "issue #15 item 5)", "",
@@ -325,8 +363,7 @@ def _projection(cases):
             f"({r0['source']}): {r0['exchanges']:.0f} halo exchanges with 4 neighbours "
             f"(scaled by the multigrid levels), {r0['reductions']:.0f} reductions (PETSc's "
             f"plus {PY_REDUCTIONS:g} of pnm_petsc's own), messages of "
-            f"{r0['msg_bytes'] / 1e3:.1f} kB on average at {r0['ranks']} ranks. Steps at "
-            f"fill_batch = pores / 1024 (about 600 to percolation, as measured up to 128^2).",
+            f"{r0['msg_bytes'] / 1e3:.1f} kB on average at {r0['ranks']} ranks. " + steps_text,
             ""] + _table(head, body)
 
 

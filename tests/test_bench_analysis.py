@@ -1,0 +1,56 @@
+"""The benchmark's extrapolation of capped runs to percolation (bench/analysis.py)."""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import analysis  # noqa: E402
+
+
+def _grow(n_pores, fill_batch, rate, per_batch, until):
+    """Invaded pores after each step of the recurrence the estimate integrates: a step
+    fills the whole front (``rate sqrt(I)`` pores) while that is below the batch."""
+    I, out = 4.0, []
+    while I < until:
+        I += min(rate * math.sqrt(I), per_batch)
+        out.append(I)
+    return np.array(out)
+
+
+def _case(name, n_pores, fill_batch, I, percolated, S_p=float("nan")):
+    steps = I.size
+    return dict(name=name, kind="main", n_pores=n_pores, ranks=2, fill_batch=fill_batch,
+                steps=steps, percolated=percolated, S_p=S_p, loop_s=float(steps),
+                step_times=[1.0] * steps, series=dict(S=list(I / n_pores)))
+
+
+@pytest.mark.parametrize("fill_batch", [64, 1024, 8192])
+def test_front_limited_start_and_batches_give_the_steps_of_the_recurrence(fill_batch):
+    # reference: a small network that percolates at S_p = 0.6, batches of fill_batch / k
+    rate, N = 2.3, 1024 * 1024
+    ref = _case("ref", 128 * 128, 16, _grow(128 * 128, 16, 50.0, 16 / 0.875, 0.6 * 128 * 128),
+                True, S_p=0.6)
+    k_ref = ref["steps"] / (0.6 * 128 * 128 / 16)
+    full = _grow(N, fill_batch, rate, fill_batch / k_ref, 0.6 * N)
+    capped = _case("big", N, fill_batch, full[:12], False)
+    p = analysis.percolation_time(capped, [ref, capped])
+    assert p["extrapolated"] and p["front_rate"] == pytest.approx(rate, rel=0.05)
+    # the continuum estimate of the discrete recurrence, within 3 %
+    assert p["steps"] == pytest.approx(full.size, rel=0.03)
+    if fill_batch == 8192:
+        # the front never reaches the batch: the steps do not depend on it
+        assert p["steps"] == pytest.approx(2 * math.sqrt(0.6 * N) / rate, rel=0.03)
+
+
+def test_a_run_that_fills_its_batches_is_extrapolated_by_the_batches():
+    ref = _case("ref", 128 * 128, 16, _grow(128 * 128, 16, 50.0, 16, 0.6 * 128 * 128), True,
+                S_p=0.6)
+    I = 4.0 + 256.0 * np.arange(1, 13)  # every step fills its batch of 256
+    capped = _case("big", 512 * 512, 256, I, False)
+    p = analysis.percolation_time(capped, [ref, capped])
+    assert p["front_rate"] is None
+    assert p["steps"] == pytest.approx(p["k_ref"] * 0.6 * 512 * 512 / 256)
