@@ -21,7 +21,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-petsc4py-real libpetsc-real-dev pyth
 # From PyPI, into the venv: the test tools (vtk's XDMF reader checks the ParaView files).
 PIP_TEST_PACKAGES := "pytest>=7" ruff hypothesis "vtk==9.7.2"
 
-.PHONY: install system-packages venv test test-fresh test-slurm lint run bench verify clean help
+.PHONY: install system-packages venv test test-fresh test-slurm lint run bench bench-scale verify clean help
 
 help:
 	@echo "make install   Debian packages (as root), a venv with system site packages, the package"
@@ -30,6 +30,7 @@ help:
 	@echo "make run       the default case (case A, 80 x 80) on NP=$(NP) ranks"
 	@echo "make lint      ruff"
 	@echo "make bench     performance benchmark, 64^2 to 1024^2, then run-file I/O (about 50 min; bench/RESULTS.md)"
+	@echo "make bench-scale  case A on 1024^2 to percolation on NP ranks, restartable (about 3 h; runs/scale/README.md)"
 	@echo "make verify    verification report (under an hour; runs/verification/REPORT.md)"
 
 install: system-packages venv
@@ -79,6 +80,10 @@ run:
 bench:
 	$(PY) bench/bench.py $(ARGS)
 	$(PY) bench/runfile_bench.py $(RUNFILE_ARGS)
+
+# Issue #15 item 1 for real: hours, so in parts if need be (a checkpointed run continues).
+bench-scale:
+	MPIEXEC="$(MPIEXEC)" PY="$(PY)" bash runs/scale/run.sh $(NP)
 
 verify:
 	$(MPIEXEC) -n $(NP) $(PY) -m pnm_petsc.verify $(ARGS)
