@@ -1,5 +1,7 @@
 """RESULTS.md: the benchmark's Markdown tables from the case results and their analysis."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 from analysis import TOP, front_rate, reference, split_fractions, steps_between
@@ -367,9 +369,37 @@ def _projection(cases):
             ""] + _table(head, body)
 
 
+#: The run of ``make bench-scale`` (runs/scale/run.sh, issue #15 item 1), if there is one.
+SCALE_RUN = Path(__file__).resolve().parents[1] / "runs" / "scale" / "out" / "A1024-fb1024.h5"
+
+
+def _scale_run(cases, a, path=SCALE_RUN):
+    """The 1024 x 1024 run to percolation of ``make bench-scale`` (its table, from
+    ``runs/scale/summary.py``) against this bench's extrapolation of the same case."""
+    if not path.exists():
+        return []
+    proc = subprocess.run([sys.executable, str(path.parents[1] / "summary.py"), str(path)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        return ["## 1024 x 1024 to percolation, run for real (`make bench-scale`)", "",
+                f"{path}: not readable ({proc.stderr.strip()[-200:]})", ""]
+    out = ["## 1024 x 1024 to percolation, run for real (`make bench-scale`)", "",
+           f"`{path.relative_to(path.parents[3])}` (`runs/scale/README.md`; a run in parts "
+           "is summed over them):", ""] + proc.stdout.strip().splitlines() + [""]
+    est = [(c, a["per_case"][c["name"]]["percolation"]) for c in cases
+           if c.get("kind") == "main" and c.get("nx") == 1024 and c.get("ranks") == 2
+           and c["name"] in a.get("per_case", {})]
+    if est and est[0][1].get("steps"):
+        c, p = est[0]
+        out += [f"This bench's extrapolation of the same case ({c['name']}, {c['steps']} steps "
+                f"measured): ~{p['steps']:.0f} steps, ~{p['T_p_corrected'] / 3600:.2f} h.", ""]
+    return out
+
+
 def markdown(info, cases, a, out_dir):
     """The whole RESULTS.md as a string."""
     lines = _header(info, cases) + _default_table(cases) + _main_table(cases, a)
+    lines += _scale_run(cases, a)
     lines += _alpha(a) + _solves(cases, a)
     lines += _scaling(a) + _splits(cases, a) + _profile(cases, a, out_dir)
     lines += _projection(cases)

@@ -54,3 +54,23 @@ def test_a_run_that_fills_its_batches_is_extrapolated_by_the_batches():
     p = analysis.percolation_time(capped, [ref, capped])
     assert p["front_rate"] is None
     assert p["steps"] == pytest.approx(p["k_ref"] * 0.6 * 512 * 512 / 256)
+
+
+def test_the_bench_report_shows_the_scale_run_against_its_extrapolation(tmp_path):
+    import report
+    from conftest import run_cli
+
+    path = tmp_path / "scale" / "out" / "A16.h5"
+    path.parent.mkdir(parents=True)
+    (tmp_path / "scale" / "summary.py").write_text(
+        (Path(report.__file__).parents[1] / "runs" / "scale" / "summary.py").read_text())
+    run_cli(["run", "runs/cases/A.toml", "--set", "Nx=16", "--set", "Ny=16", "--set",
+             "fill_batch=4", "--set", "dt_max=1e6", "--out", str(path), "--progress", "0"])
+    big = _case("1024x1024-np2", 1024 * 1024, 1024, _grow(1024**2, 1024, 2.3, 1170, 1e4)[:12],
+                False)
+    big.update(nx=1024, ranks=2)
+    a = {"per_case": {big["name"]: {"percolation": dict(steps=750.0, T_p_corrected=9000.0)}}}
+    lines = "\n".join(report._scale_run([big], a, path=path))
+    assert "| A | complete | 1 | 4 |" in lines
+    assert "~750 steps, ~2.50 h" in lines
+    assert report._scale_run([big], a, path=tmp_path / "none.h5") == []
