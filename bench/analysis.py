@@ -38,13 +38,20 @@ def reference(cases, ranks, n_pores):
     return max(pool, key=lambda c: c["n_pores"]) if pool else None
 
 
+#: The fastest the flowing front can grow, as a compact cluster's perimeter: ``I^0.5``.
+FRONT_BETA_MAX = 0.5
+
+
 def front_rate(c):
-    """``c`` of ``dI = c sqrt(I)``: pores a step while every filling pore completes in the step.
+    """``(a, beta)`` of ``dI = a I^beta``: pores a step while every filling pore completes in
+    the step, or None.
 
     Until the front has about ``fill_batch`` flowing menisci a step fills all of them (the
-    rest of the batch has nothing to fill, README model note 3), and a compact cluster's
-    front grows as the square root of its size ``I``. Fitted (median) on the second half of
-    a capped run's steps if they are all such steps, else None.
+    rest of the batch has nothing to fill, README model note 3). A compact cluster's front
+    grows as the square root of its size ``I``; at low capillary number fewer of its menisci
+    flow, and the 1024 x 1024 run measured ``beta`` falling from 0.40 (steps 1-40) to 0.24
+    (steps 60-80). Fitted (log-log least squares, ``beta`` at most ``FRONT_BETA_MAX``) on the
+    second half of a capped run's steps if they are all such steps.
     """
     I = np.asarray(c["series"]["S"], dtype=float) * c["n_pores"]
     if I.size < 4:
@@ -52,39 +59,53 @@ def front_rate(c):
     before = np.concatenate([[I[0]], I[:-1]])
     dI = I - before
     half = slice(I.size // 2, None)
-    if not np.all(dI[half] < 0.8 * c["fill_batch"]):
+    if not np.all((dI[half] > 0) & (dI[half] < 0.8 * c["fill_batch"])):
         return None
-    return float(np.median(dI[half] / np.sqrt(np.maximum(before[half], 1.0))))
+    x, y = np.log(np.maximum(before[half], 1.0)), np.log(dI[half])
+    beta = float(np.clip(np.polyfit(x, y, 1)[0], 0.0, FRONT_BETA_MAX)) if np.ptp(x) > 0 else 0.0
+    a = float(np.exp(np.mean(y - beta * x)))
+    return a, beta
 
 
 def expected_steps(c, ref):
     """Steps to percolation of a capped case: a front-limited phase, then the batches.
 
     With ``b = fill_batch / k`` pores a step once the batch is the limit (``k`` the
-    reference's steps over ``S_p N / fill_batch``), steps fill ``c sqrt(I)`` pores
-    (:func:`front_rate`) until ``c sqrt(I) = b``, at ``I_b = (b / c)^2``, and ``b`` pores
-    from there to ``I_p = S_p N`` (``S_p`` of the reference):
-    ``steps = n + 2 (sqrt(min(I_b, I_p)) - sqrt(I_n)) / c + max(0, I_p - I_b) / b``.
-    Without a front-limited phase (its steps fill their batch) it is ``I_p / b``.
+    reference's steps over ``S_p N / fill_batch``), steps fill ``a I^beta`` pores
+    (:func:`front_rate`) until that reaches ``b``, and ``b`` pores from there to
+    ``I_p = S_p N`` (``S_p`` of the reference; see :func:`steps_between`). Without a
+    front-limited phase (its steps fill their batch) it is ``I_p / b``.
 
     Returns
     -------
-    steps, k, rate : float, float, float or None
+    steps, k, rate : float, float, (a, beta) or None
     """
     k = ref["steps"] / (ref["S_p"] * ref["n_pores"] / ref["fill_batch"])
     I_p = ref["S_p"] * c["n_pores"]
     rate = front_rate(c)
-    if rate is None or rate <= 0:
+    if rate is None:
         return I_p / (c["fill_batch"] / k), k, None
     I_n = float(c["series"]["S"][-1]) * c["n_pores"]
-    return c["steps"] + steps_between(I_n, I_p, c["fill_batch"] / k, rate), k, rate
+    return c["steps"] + steps_between(I_n, I_p, c["fill_batch"] / k, *rate), k, rate
 
 
-def steps_between(I_from, I_to, b, rate):
-    """Steps from ``I_from`` to ``I_to`` invaded pores: ``rate sqrt(I)`` pores a step while
-    that is below ``b``, then ``b`` a step (see :func:`expected_steps`)."""
-    I_b = (b / rate) ** 2
-    front = 2.0 * max(0.0, math.sqrt(min(I_b, I_to)) - math.sqrt(min(I_from, I_b))) / rate
+def front_limit(b, a, beta):
+    """Invaded pores ``I_b`` at which a front of ``a I^beta`` flowing menisci reaches the
+    batch ``b`` (infinite if it never does)."""
+    if a >= b:
+        return 0.0
+    if beta <= 1e-9:
+        return math.inf
+    log_I_b = math.log(b / a) / beta
+    return math.exp(log_I_b) if log_I_b < 700.0 else math.inf
+
+
+def steps_between(I_from, I_to, b, a, beta=0.5):
+    """Steps from ``I_from`` to ``I_to`` invaded pores at ``min(a I^beta, b)`` pores a step
+    (the continuum of that recurrence: ``dn = dI / (a I^beta)``)."""
+    I_b = front_limit(b, a, beta)
+    lo, hi = min(I_from, I_b), min(I_to, I_b)
+    front = max(0.0, hi ** (1 - beta) - lo ** (1 - beta)) / (a * (1 - beta))
     return front + max(0.0, I_to - max(I_b, I_from)) / b
 
 

@@ -1,10 +1,11 @@
 """RESULTS.md: the benchmark's Markdown tables from the case results and their analysis."""
 
+import math
 import subprocess
 import sys
 from pathlib import Path
 
-from analysis import TOP, front_rate, reference, split_fractions, steps_between
+from analysis import TOP, front_limit, front_rate, reference, split_fractions, steps_between
 
 
 def _f(x, fmt=".3g", none="-"):
@@ -81,8 +82,10 @@ def _main_table(cases, a):
         "the reference run (the same network on the other rank count if it percolated, else "
         "the largest smaller one that did), plus the steps of the front-limited start: until "
         "the front has `fill_batch / k` flowing menisci a step fills all of them and no more, "
-        "`c sqrt(I)` pores at `I` invaded, `c` fitted on the run's own steps "
-        "(`analysis.expected_steps`; at 1024 x 1024 that start is half the run). The cost of a "
+        "`a I^beta` pores at `I` invaded, `a` and `beta <= 0.5` fitted on the run's own steps "
+        "(`analysis.expected_steps`). From 512 x 512 on that start is most of the run, and a "
+        "fit on a few early steps (compact growth, `beta` near 0.5) underestimates it: the "
+        "real 1024 x 1024 run (below) measured `beta` falling to 0.24. The cost of a "
         "step changes along a run (the cluster and its menisci grow); the factor in brackets "
         "is, on the reference run, its mean step time over its mean over the same leading "
         "fraction of steps, and the corrected value applies it. Peak memory is "
@@ -269,7 +272,6 @@ def projection(cases):
     -------
     list of dict, or None without a 2-rank case
     """
-    import math
 
     two = [c for c in cases if c.get("kind") == "main" and c.get("ranks") == 2
            and "error" not in c and c.get("step_stats")]
@@ -326,11 +328,12 @@ def projected_steps(cases, side=PROJECT_SIDE, per_batch=1024):
     ref = reference(main, 2, N)
     if not rates or ref is None or not ref["S_p"] > 0:
         return None
-    rate = max(rates)[1]
+    a, beta = max(rates)[1]
     k = ref["steps"] / (ref["S_p"] * ref["n_pores"] / ref["fill_batch"])
     b = max(1, N // per_batch) / k
-    steps = steps_between(4.0, ref["S_p"] * N, b, rate)
-    return steps, rate, ref["name"], min(1.0, (b / rate) ** 2 / (ref["S_p"] * N))
+    steps = steps_between(4.0, ref["S_p"] * N, b, a, beta)
+    share = min(1.0, front_limit(b, a, beta) / (ref["S_p"] * N))
+    return steps, (a, beta), ref["name"], share
 
 
 def _projection(cases):
@@ -347,8 +350,9 @@ def _projection(cases):
              f"{n_steps * r['total_s'] / 60:.0f}"] for r in rows]
     if proj:
         steps_text = (f"Steps at fill_batch = pores / 1024: about {proj[0]:.0f} to percolation "
-                      f"(`projected_steps`: a step fills the whole front, {proj[1]:.2f} sqrt(I) "
-                      f"pores at I invaded (fitted on the capped runs), until that reaches "
+                      f"(`projected_steps`: a step fills the whole flowing front, "
+                      f"{proj[1][0]:.2f} I^{proj[1][1]:.2f} pores at I invaded (fitted on the "
+                      f"capped runs), until that reaches "
                       f"the batch, which here is {100 * proj[3]:.0f} % of the invasion; S_p of "
                       f"{proj[2]}). The steps grow as the side where the front limits them, "
                       f"so a larger fill_batch does not shorten that part.")

@@ -11,12 +11,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import analysis  # noqa: E402
 
 
-def _grow(n_pores, fill_batch, rate, per_batch, until):
+def _grow(n_pores, fill_batch, rate, per_batch, until, beta=0.5):
     """Invaded pores after each step of the recurrence the estimate integrates: a step
-    fills the whole front (``rate sqrt(I)`` pores) while that is below the batch."""
+    fills the whole flowing front (``rate I^beta`` pores) while that is below the batch."""
     I, out = 4.0, []
     while I < until:
-        I += min(rate * math.sqrt(I), per_batch)
+        I += min(rate * I**beta, per_batch)
         out.append(I)
     return np.array(out)
 
@@ -28,22 +28,28 @@ def _case(name, n_pores, fill_batch, I, percolated, S_p=float("nan")):
                 step_times=[1.0] * steps, series=dict(S=list(I / n_pores)))
 
 
-@pytest.mark.parametrize("fill_batch", [64, 1024, 8192])
-def test_front_limited_start_and_batches_give_the_steps_of_the_recurrence(fill_batch):
+@pytest.mark.parametrize(("fill_batch", "beta"), [(64, 0.5), (1024, 0.5), (8192, 0.5),
+                                              (1024, 0.3), (1024, 0.0)])
+def test_front_limited_start_and_batches_give_the_steps_of_the_recurrence(fill_batch, beta):
     # reference: a small network that percolates at S_p = 0.6, batches of fill_batch / k
-    rate, N = 2.3, 1024 * 1024
+    a, N = 2.3 * 6.0 ** (0.5 - beta), 1024 * 1024
     ref = _case("ref", 128 * 128, 16, _grow(128 * 128, 16, 50.0, 16 / 0.875, 0.6 * 128 * 128),
                 True, S_p=0.6)
     k_ref = ref["steps"] / (0.6 * 128 * 128 / 16)
-    full = _grow(N, fill_batch, rate, fill_batch / k_ref, 0.6 * N)
-    capped = _case("big", N, fill_batch, full[:12], False)
+    full = _grow(N, fill_batch, a, fill_batch / k_ref, 0.6 * N, beta)
+    # fitted on the second half of 24 steps, from 4 pores on: past the first few steps
+    capped = _case("big", N, fill_batch, full[:24], False)
     p = analysis.percolation_time(capped, [ref, capped])
-    assert p["extrapolated"] and p["front_rate"] == pytest.approx(rate, rel=0.05)
+    if fill_batch == 64:
+        # the front reaches the batch within those steps: the batches extrapolate it
+        assert p["front_rate"] is None
+    else:
+        assert p["front_rate"][1] == pytest.approx(beta, abs=0.03)
     # the continuum estimate of the discrete recurrence, within 3 %
     assert p["steps"] == pytest.approx(full.size, rel=0.03)
     if fill_batch == 8192:
         # the front never reaches the batch: the steps do not depend on it
-        assert p["steps"] == pytest.approx(2 * math.sqrt(0.6 * N) / rate, rel=0.03)
+        assert p["steps"] == pytest.approx(2 * math.sqrt(0.6 * N) / a, rel=0.03)
 
 
 def test_a_run_that_fills_its_batches_is_extrapolated_by_the_batches():
@@ -67,7 +73,7 @@ def test_the_bench_report_shows_the_scale_run_against_its_extrapolation(tmp_path
     run_cli(["run", "runs/cases/A.toml", "--set", "Nx=16", "--set", "Ny=16", "--set",
              "fill_batch=4", "--set", "dt_max=1e6", "--out", str(path), "--progress", "0"])
     big = _case("1024x1024-np2", 1024 * 1024, 1024, _grow(1024**2, 1024, 2.3, 1170, 1e4)[:12],
-                False)
+                False)  # (its extrapolation is given)
     big.update(nx=1024, ranks=2)
     a = {"per_case": {big["name"]: {"percolation": dict(steps=750.0, T_p_corrected=9000.0)}}}
     lines = "\n".join(report._scale_run([big], a, path=path))

@@ -3,7 +3,8 @@
 
 For each run: status, steps, wall time (all parts of a restarted run), peak memory per
 rank, ``S_p``, ``P_p``, ``P_avg``, and how the steps split between the front-limited start
-(a step fills every filling pore, fewer than the batch) and the batches. With a reference
+(a step fills every filling pore, fewer than the batch) and the batches, with the exponent
+``beta`` of the front's growth (``dI = a I^beta``). With a reference
 (the same network at a finer step rule) also the comparison of verification check 7:
 pattern overlap at percolation, ``|dS_p|``, ``|dP_avg| / P_avg`` and the ``P_inj(PV)``
 curve difference.
@@ -34,27 +35,30 @@ def read(path):
 
 def front_limited(r):
     """Steps that filled fewer than ``0.8 fill_batch`` pores, the pores they invaded, and
-    ``c`` of ``dI = c sqrt(I)`` fitted (median) on them."""
+    ``beta`` of ``dI = a I^beta`` fitted (log-log) on the later half of them: 0.5 for a
+    compact front whose menisci all flow, less where fewer flow as the cluster grows."""
     dI = np.diff(np.concatenate([[4.0], r["invaded"]]))
     before = np.concatenate([[4.0], r["invaded"][:-1]])
-    front = dI < 0.8 * r["cfg"]["fill_batch"]
-    c = np.median(dI[front] / np.sqrt(before[front])) if front.any() else float("nan")
-    return int(front.sum()), float(dI[front].sum()), float(c)
+    front = np.flatnonzero((dI > 0) & (dI < 0.8 * r["cfg"]["fill_batch"]))
+    late = front[front.size // 2:]
+    beta = (float(np.polyfit(np.log(before[late]), np.log(dI[late]), 1)[0])
+            if late.size >= 3 else float("nan"))
+    return int(front.size), float(dI[front].sum()), beta
 
 
 def table(runs, ref=None):
     """Markdown rows for the runs, compared with ``ref`` where given."""
     head = ["run", "status", "ranks", "fill_batch", "steps", "front-limited steps (pores)",
-            "c", "wall (h)", "peak MB/rank", "S_p", "P_p (Pa)", "P_avg (Pa)"]
+            "beta", "wall (h)", "peak MB/rank", "S_p", "P_p (Pa)", "P_avg (Pa)"]
     if ref is not None:
         head += ["overlap", "|dS_p|", "|dP_avg|/P_avg", "P_inj(PV) mean rel. diff."]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in runs:
         s = r["s"]
-        k, pores, c = front_limited(r)
+        k, pores, beta = front_limited(r)
         row = [r["cfg"].get("name", r["path"]), r["status"], s.get("ranks"),
                r["cfg"]["fill_batch"], s.get("steps"), f"{k} ({pores / r['n']:.1%} of N)",
-               f"{c:.2f}", f"{s.get('wall_s', float('nan')) / 3600:.2f}",
+               f"{beta:.2f}", f"{s.get('wall_s', float('nan')) / 3600:.2f}",
                f"{s.get('rss_max_mb', float('nan')):.0f}", f"{s.get('S_p', float('nan')):.4f}",
                f"{s.get('P_p', float('nan')):.1f}", f"{s.get('P_avg', float('nan')):.1f}"]
         if ref is not None:
