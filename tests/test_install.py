@@ -31,9 +31,11 @@ SOURCES = ("pnm_petsc", "tests", "bench")
 def imported_modules():
     """``{top-level module: first file importing it}`` for third-party modules."""
     found = {}
+    # the repository's own modules (a test imports bench/analysis.py as ``analysis``)
+    local = {f[:-3] for sub in SOURCES for _, _, files in os.walk(os.path.join(ROOT, sub))
+             for f in files if f.endswith(".py")}
     for sub in SOURCES:
         for dirpath, _, files in os.walk(os.path.join(ROOT, sub)):
-            local = {f[:-3] for f in files if f.endswith(".py")}
             for f in sorted(files):
                 if not f.endswith(".py"):
                     continue

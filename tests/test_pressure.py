@@ -187,3 +187,47 @@ def test_no_path_and_no_meniscus_that_can_move_stops_with_a_message():
     sim.kind[sim.kind != HELD_INJ] = TRAPPED
     with pytest.raises(PhysicsError, match="sealed and no meniscus can move"):
         solve(sim)
+
+
+def test_set_update_flips_blocks_while_violations_fall_then_one_at_a_time():
+    # Block principal pivoting (Judice and Pires): all violated menisci flip together while
+    # the count of violations falls below the fewest seen, or for SET_BLOCK_TRIES updates
+    # that do not; then the one of lowest throat number alone, until the count falls again.
+    from types import SimpleNamespace
+
+    from mpi4py import MPI
+
+    from pnm_petsc.solver import pressure as pm
+
+    n = 8
+    pr = SimpleNamespace(Pc=np.ones(n), meniscus=np.ones(n, bool), active=np.zeros(n, bool),
+                         _throat_id=np.arange(n, dtype=np.int64)[::-1].copy(),
+                         lat=SimpleNamespace(mpi=MPI.COMM_SELF), _last_flip=None,
+                         _fewest=np.inf, _tries=pm.SET_BLOCK_TRIES, noise_stops=0,
+                         single_flips=0)
+
+    def update(want):
+        """Drives asking for ``want`` (a bool per meniscus); returns the flips made."""
+        before = pr.active.copy()
+        dp = np.where(want, 2.0, 0.0)  # drive dp - Pc = +1 or -1
+        violated = pm.PressureProblem._update_set(pr, dp)
+        assert violated == np.count_nonzero(want != before)
+        return np.flatnonzero(pr.active != before)
+
+    def want(*on):
+        w = np.zeros(n, bool)
+        w[list(on)] = True
+        return w
+
+    assert list(update(want(0, 1, 2, 3))) == [0, 1, 2, 3]  # 4 violated, fewer than ever
+    assert pr._fewest == 4 and pr._tries == pm.SET_BLOCK_TRIES
+    # no fewer than 4 violated: blocks all the same, for SET_BLOCK_TRIES updates
+    assert list(update(want(4, 5))) == [0, 1, 2, 3, 4, 5]  # 6 violated
+    assert list(update(want(0, 1, 2, 3, 4, 5))) == [0, 1, 2, 3]  # 4
+    assert list(update(want(4, 5))) == [0, 1, 2, 3]  # 4
+    assert pr._tries == pm.SET_BLOCK_TRIES - 3 == 0 and pr.single_flips == 0
+    # out of tries, still 4: only the lowest throat number of the violated (index 3)
+    assert list(update(want(0, 1, 2, 3, 4, 5))) == [3] and pr.single_flips == 1
+    # 1 violated, fewer than ever: blocks again, with fresh tries
+    assert list(update(want(3, 4, 5, 7))) == [7]
+    assert pr._fewest == 1 and pr._tries == pm.SET_BLOCK_TRIES and pr.single_flips == 1

@@ -69,7 +69,9 @@ PC_LAG_BUDGET_AMG = 20
 LOOSE_RTOL = 1e-4
 
 SET_BAND = 1e-9  # relative activity band of a meniscus (MODEL.md section 4)
-SET_ITS_FAST = 20  # all-at-once set updates before going one meniscus at a time
+#: All-at-once set updates that do not lower the violations below the fewest seen before
+#: one meniscus flips at a time (Judice and Pires 1994 use 3).
+SET_BLOCK_TRIES = 3
 SET_ITS_MAX = 2000
 Q_RTOL = 1e-10  # flow-rate tolerance (MODEL.md section 5)
 SEAL_BUMP = 1e-8  # how far past the weakest entry pressure a sealed cluster is pumped
@@ -156,6 +158,7 @@ class PressureProblem:
         self._excess_its = 0
         self._setups = 0
         self.noise_stops = 0  # set iterations ended on a meniscus flipping back (see below)
+        self.single_flips = 0  # set updates that flipped one meniscus (_update_set)
 
     def _make_ksp(self):
         ksp = PETSc.KSP().create(comm=self.lat.comm)
@@ -338,19 +341,29 @@ class PressureProblem:
         d = Lattice.center(f)[None] - Lattice.neighbours(f)
         return np.where(self.inv_c, d, -d)
 
-    def _update_set(self, drive_dp, one_at_a_time=False):
-        """Flowing menisci from the drives; returns how many entries changed (global).
+    def _update_set(self, drive_dp):
+        """Flowing menisci from the drives; returns how many were violated (global).
 
-        With ``one_at_a_time`` only the violated meniscus of lowest global throat number
-        flips (Murty's least-index rule: it terminates for the P-matrix complementarity
-        problem of a convex energy, where the all-at-once update can cycle).
+        Block principal pivoting (Judice and Pires 1994): every violated meniscus flips
+        at once while that lowers the number of violations below the fewest seen, and for
+        up to ``SET_BLOCK_TRIES`` iterations that do not; then only the violated meniscus
+        of lowest global throat number flips (Murty's least-index rule, which terminates
+        for the P-matrix complementarity problem of a convex energy, where the
+        all-at-once update can cycle), until the count falls below the fewest seen again.
         """
         drive = meniscus_drive(drive_dp, self.Pc)
         band = SET_BAND * self.Pc
         new = np.where(drive > band, True, np.where(drive < -band, False, self.active))
         new &= self.meniscus
         flip = new != self.active
-        if one_at_a_time:
+        changed = self.lat.mpi.allreduce(int(np.count_nonzero(flip)))
+        if changed == 0:
+            return 0
+        if changed < self._fewest:
+            self._fewest, self._tries = changed, SET_BLOCK_TRIES
+        elif self._tries > 0:
+            self._tries -= 1
+        else:
             ids = np.where(flip, self._throat_id, np.iinfo(np.int64).max)
             first = self.lat.mpi.allreduce(int(ids.min(initial=np.iinfo(np.int64).max)),
                                            op=MPI.MIN)
@@ -361,9 +374,8 @@ class PressureProblem:
                 self.noise_stops += 1
                 return 0
             self._last_flip = first
+            self.single_flips += 1
             new = np.where(flip & (self._throat_id != first), self.active, new)
-            flip = new != self.active
-        changed = self.lat.mpi.allreduce(int(np.count_nonzero(flip)))
         self.active = new
         return changed
 
@@ -374,23 +386,29 @@ class PressureProblem:
         the set has settled and ``psi`` follows from ``p`` (one solve more), so a set that
         settles after ``k`` assemblies costs ``k + 1`` solves rather than ``2 k``. The
         semismooth update changes all violated menisci at once and settles in 2-4
-        iterations; should it not have settled after ``SET_ITS_FAST``, it goes on one
-        meniscus at a time (it was seen to cycle between two sets on viscous-fingering
-        networks, invader 1e4 times less viscous), and stops when a meniscus flips straight
-        back.
+        iterations; where it does not (it was seen to cycle between two sets on
+        viscous-fingering networks, invader 1e4 times less viscous, and for hundreds of
+        iterations on 1024 x 1024 case A), :meth:`_update_set` falls back to one meniscus
+        at a time until the violations fall, and the loop stops when a meniscus flips
+        straight back.
 
         With an iterative preconditioner, a solve of ``p`` after an assembly stops at
-        ``loose_rtol`` (1e-4): while the set changes, its pressures only decide the next
-        set. Once a set holds on such a solve, ``p`` is solved again to the KSP's
-        tolerance from there, and the set is checked on that: the loop ends only on a set
-        that holds on a full solve, so its fixed point is the same.
+        ``loose_rtol`` (1e-4) while each update lowers the violations: while the set
+        changes, its pressures only decide the next set. Once a set holds on such a solve, ``p`` is
+        solved again to the KSP's tolerance from there, and the set is checked on that: the
+        loop ends only on a set that holds on a full solve, so its fixed point is the same.
+        Once the violations stop falling the solves are full ones: on 1024 x 1024 case A
+        the loose solves' error alone kept the all-at-once update from settling (27 set
+        iterations where full solves took 9).
         """
         self._last_flip = None
+        self._fewest, self._tries = np.inf, SET_BLOCK_TRIES
         loose = False
-        for it in range(SET_ITS_MAX):
+        for _ in range(SET_ITS_MAX):
             if self._dirty:
                 self._assemble()
-                loose = self.loose_rtol > 0.0
+                # loose while the violations fall; a stall may be the loose solve's error
+                loose = self.loose_rtol > 0.0 and self._tries == SET_BLOCK_TRIES
                 self._solve_p(P, self.loose_rtol if loose else None)
             elif loose:
                 # the set held on a loose solve: confirm it on a full one, from there
@@ -401,7 +419,7 @@ class PressureProblem:
                 dp = P * self._across(self.phi_f) + self._across(self.psi_f)
             else:
                 dp = self._across(self.p_f)  # p was solved at this P
-            if self._update_set(dp, one_at_a_time=it >= SET_ITS_FAST) == 0:
+            if self._update_set(dp) == 0:
                 if not loose:
                     break
                 continue
