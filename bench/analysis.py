@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from pnm_petsc.post.front import front_growth
+
 #: Top-level (exclusive) components of a step, in the order of the tables.
 TOP = ("pressure KSPSolve", "mech SNESSolve", "pressure assembly",
        "pressure active set + P_inj", "mech forces + radii", "state/ghost updates",
@@ -56,15 +58,8 @@ def front_rate(c):
     I = np.asarray(c["series"]["S"], dtype=float) * c["n_pores"]
     if I.size < 4:
         return None
-    before = np.concatenate([[I[0]], I[:-1]])
-    dI = I - before
-    half = slice(I.size // 2, None)
-    if not np.all((dI[half] > 0) & (dI[half] < 0.8 * c["fill_batch"])):
-        return None
-    x, y = np.log(np.maximum(before[half], 1.0)), np.log(dI[half])
-    beta = float(np.clip(np.polyfit(x, y, 1)[0], 0.0, FRONT_BETA_MAX)) if np.ptp(x) > 0 else 0.0
-    a = float(np.exp(np.mean(y - beta * x)))
-    return a, beta
+    return front_growth(I, c["fill_batch"], beta_max=FRONT_BETA_MAX,
+                        steps=np.arange(I.size) >= I.size // 2)
 
 
 def expected_steps(c, ref):

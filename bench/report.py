@@ -5,7 +5,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-from analysis import TOP, front_limit, front_rate, reference, split_fractions, steps_between
+from analysis import (
+    FRONT_BETA_MAX,
+    TOP,
+    front_limit,
+    front_rate,
+    reference,
+    split_fractions,
+    steps_between,
+)
+
+#: The run of ``make bench-scale`` (runs/scale/run.sh, issue #15 item 1), if there is one.
+SCALE_RUN = Path(__file__).resolve().parents[1] / "runs" / "scale" / "out" / "A1024-fb1024.h5"
 
 
 def _f(x, fmt=".3g", none="-"):
@@ -314,6 +325,21 @@ def projection(cases):
     return rows
 
 
+def scale_front(path=SCALE_RUN):
+    """``(a, beta)`` of the front of the ``make bench-scale`` run (its later half of
+    front-limited steps), or None without that run file."""
+    if not path.exists():
+        return None
+    import h5py
+
+    from pnm_petsc.post.front import front_growth
+
+    with h5py.File(path, "r") as f:
+        invaded = f["timeseries/n_invaded"][...]
+        fill_batch = int(f["config"].attrs["fill_batch"])
+    return front_growth(invaded, fill_batch, beta_max=FRONT_BETA_MAX)
+
+
 def projected_steps(cases, side=PROJECT_SIDE, per_batch=1024):
     """Steps to percolation of case A on ``side x side`` at ``fill_batch = pores /
     per_batch``: the front-limited start and then the batches (``analysis.steps_between``),
@@ -324,6 +350,9 @@ def projected_steps(cases, side=PROJECT_SIDE, per_batch=1024):
             and c.get("steps")]
     rates = [(c["n_pores"], front_rate(c)) for c in main if not c["percolated"]]
     rates = [r for r in rates if r[1]]
+    measured = scale_front()  # the real run's front, longer than any capped case's
+    if measured:
+        rates.append((math.inf, measured))
     N = side * side
     ref = reference(main, 2, N)
     if not rates or ref is None or not ref["S_p"] > 0:
@@ -352,7 +381,8 @@ def _projection(cases):
         steps_text = (f"Steps at fill_batch = pores / 1024: about {proj[0]:.0f} to percolation "
                       f"(`projected_steps`: a step fills the whole flowing front, "
                       f"{proj[1][0]:.2f} I^{proj[1][1]:.2f} pores at I invaded (fitted on the "
-                      f"capped runs), until that reaches "
+                      f"later steps of the 1024 x 1024 run if there is one, else on the capped "
+                      f"runs), until that reaches "
                       f"the batch, which here is {100 * proj[3]:.0f} % of the invasion; S_p of "
                       f"{proj[2]}). The steps grow as the side where the front limits them, "
                       f"so a larger fill_batch does not shorten that part.")
@@ -371,10 +401,6 @@ def _projection(cases):
             f"plus {PY_REDUCTIONS:g} of pnm_petsc's own), messages of "
             f"{r0['msg_bytes'] / 1e3:.1f} kB on average at {r0['ranks']} ranks. " + steps_text,
             ""] + _table(head, body)
-
-
-#: The run of ``make bench-scale`` (runs/scale/run.sh, issue #15 item 1), if there is one.
-SCALE_RUN = Path(__file__).resolve().parents[1] / "runs" / "scale" / "out" / "A1024-fb1024.h5"
 
 
 def _scale_run(cases, a, path=SCALE_RUN):

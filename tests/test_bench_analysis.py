@@ -80,3 +80,16 @@ def test_the_bench_report_shows_the_scale_run_against_its_extrapolation(tmp_path
     assert "| A | complete | 1 | 4 |" in lines
     assert "~750 steps, ~2.50 h" in lines
     assert report._scale_run([big], a, path=tmp_path / "none.h5") == []
+
+
+def test_the_projection_takes_the_front_of_the_scale_run(tmp_path):
+    import h5py
+    import report
+
+    path = tmp_path / "A1024-fb1024.h5"
+    with h5py.File(path, "w") as f:
+        f["timeseries/n_invaded"] = _grow(1024**2, 1024, 7.0, 1170, 5e4, beta=0.3)
+        f.create_group("config").attrs["fill_batch"] = 1024
+    a, beta = report.scale_front(path)
+    assert beta == pytest.approx(0.3, abs=0.02) and a == pytest.approx(7.0, rel=0.2)
+    assert report.scale_front(tmp_path / "none.h5") is None

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 
+from pnm_petsc.post.front import front_growth, front_limited
 from pnm_petsc.post.reader import RunFile
 from pnm_petsc.verify.check_steprule import curve_difference
 from pnm_petsc.verify.measures import jaccard
@@ -33,17 +34,13 @@ def read(path):
                     mask=mask)
 
 
-def front_limited(r):
+def front_steps(r):
     """Steps that filled fewer than ``0.8 fill_batch`` pores, the pores they invaded, and
-    ``beta`` of ``dI = a I^beta`` fitted (log-log) on the later half of them: 0.5 for a
-    compact front whose menisci all flow, less where fewer flow as the cluster grows."""
-    dI = np.diff(np.concatenate([[4.0], r["invaded"]]))
-    before = np.concatenate([[4.0], r["invaded"][:-1]])
-    front = np.flatnonzero((dI > 0) & (dI < 0.8 * r["cfg"]["fill_batch"]))
-    late = front[front.size // 2:]
-    beta = (float(np.polyfit(np.log(before[late]), np.log(dI[late]), 1)[0])
-            if late.size >= 3 else float("nan"))
-    return int(front.size), float(dI[front].sum()), beta
+    ``beta`` of ``dI = a I^beta`` fitted on the later half of them
+    (:func:`pnm_petsc.post.front.front_growth`)."""
+    mask, _, dI = front_limited(r["invaded"], r["cfg"]["fill_batch"])
+    fit = front_growth(r["invaded"], r["cfg"]["fill_batch"])
+    return int(mask.sum()), float(dI[mask].sum()), fit[1] if fit else float("nan")
 
 
 def table(runs, ref=None):
@@ -55,7 +52,7 @@ def table(runs, ref=None):
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in runs:
         s = r["s"]
-        k, pores, beta = front_limited(r)
+        k, pores, beta = front_steps(r)
         row = [r["cfg"].get("name", r["path"]), r["status"], s.get("ranks"),
                r["cfg"]["fill_batch"], s.get("steps"), f"{k} ({pores / r['n']:.1%} of N)",
                f"{beta:.2f}", f"{s.get('wall_s', float('nan')) / 3600:.2f}",
