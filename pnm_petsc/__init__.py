@@ -5,6 +5,7 @@ The Python API (docs/api.md)::
     import pnm_petsc
     cfg = pnm_petsc.Config.from_case("small", lam=0.5)
     result = pnm_petsc.run(cfg)                  # or run(cfg, out="small.h5"): a RunFile
+    pnm_petsc.resume("small.h5")                 # a checkpointed run file, continued
     figures = pnm_petsc.plot(result)             # {"pattern", "displacement", "pressure"}
     with pnm_petsc.Simulation(cfg) as sim:       # step by step
         P = [state.P_inj for state in sim.steps()]
@@ -28,6 +29,7 @@ _LAZY = {
     "plot": ".post.plotting",
     "compare": ".post.plotting",
     "run": ".api",
+    "resume": ".api",
     "Simulation": ".api",
     "State": ".api",
     "Result": ".api",

@@ -27,7 +27,7 @@ from .post.reader import RunFile, Snapshot
 
 __all__ = ["Config", "ConfigError", "ConvergenceError", "PhysicsError", "Result",
            "ResultSnapshot", "RunFile", "Simulation", "State", "case_names", "compare",
-           "plot", "run", "__version__"]
+           "plot", "resume", "run", "__version__"]
 
 #: The fields of a snapshot, named and shaped as in the run file (README, "The run file").
 SNAPSHOT_FIELDS = ("s", "p", "trapped", "u", "r_x", "r_y", "open_x", "open_y")
@@ -667,19 +667,65 @@ def _run_in_memory(cfg, comm, hook, petsc_options):
 _NO_SIGNALS = types.SimpleNamespace(signum=0)
 
 
-def _run_to_file(cfg, out, comm, hook, petsc_options):
+def _run_to_file(cfg, out, comm, hook, petsc_options, restart=None, argv=None):
     from .model.errors import EXIT_OK
     from .running.runner import execute
 
-    # The provenance's command line is the one that repeats this run.
-    argv = ["run", *(w for o in cfg.to_overrides() for w in ("--set", shlex.quote(o))),
-            "--out", shlex.quote(out)]
+    if argv is None:
+        # The provenance's command line is the one that repeats this run.
+        argv = ["run", *(w for o in cfg.to_overrides() for w in ("--set", shlex.quote(o))),
+                "--out", shlex.quote(out)]
     main = threading.current_thread() is threading.main_thread()
     with _PetscOptions(petsc_options):
-        outcome = execute(cfg, out, comm, argv=argv, verbose=False, progress=hook,
+        outcome = execute(cfg, out, comm, restart, argv=argv, verbose=False, progress=hook,
                           signals=None if main else _NO_SIGNALS)
     if outcome.status != EXIT_OK:
         exc = outcome.exception or PnmError(outcome.error)
         exc.result = RunFile(out)
         raise exc
     return RunFile(out)
+
+
+def resume(path, comm=None, progress=None, petsc_options=None, **run_control):
+    """Continue the run checkpointed in a run file, as ``python -m pnm_petsc --restart``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A run file holding a checkpoint: one stopped by a signal or a wall-time kill
+        (status ``checkpoint``), or a failed run (to go on with other run control).
+    comm, progress, petsc_options
+        As for :func:`run`; any number of ranks.
+    **run_control
+        Run-control keys to change (``stop``, ``max_steps``, ``snapshot_pv``,
+        ``checkpoint_every_s``, ``couple_max_it``: what the command line's ``--set`` may
+        change on a restart); the physics is the checkpoint's.
+
+    Returns
+    -------
+    RunFile
+        ``RunFile(path)``, open on every rank, the run continued into the same file.
+
+    Raises
+    ------
+    ConfigError
+        Not a checkpointed run file, or a key that cannot change on a restart.
+    ConvergenceError, PhysicsError, pnm_petsc.running.control.Interrupted
+        As for :func:`run`.
+    """
+    from .cli import restart_config
+
+    path = os.fspath(path)
+    overrides = [f"{k}={_override_value(v)}" for k, v in run_control.items()]
+    cfg = restart_config(path, overrides)
+    comm = petsc_comm(comm)
+    hook = _progress_hook(progress, comm.tompi4py().rank == 0)
+    argv = ["--restart", shlex.quote(path), *(w for o in overrides for w in ("--set", o))]
+    return _run_to_file(cfg, path, comm, hook, petsc_options, restart=path, argv=argv)
+
+
+def _override_value(v):
+    """A Python value as ``--set KEY=VALUE`` writes it."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)

@@ -144,6 +144,37 @@ def test_run_file_records_the_command_that_repeats_it(runs, cfg):
     assert os.path.exists(os.path.splitext(runs["path"])[0] + ".xdmf")
 
 
+def test_resume_continues_a_checkpointed_run_as_the_restart_does(runs, cfg, tmp_path,
+                                                                monkeypatch):
+    # A signal (here its test hook, after step 10) stops a run with a checkpoint; resume
+    # continues it in the same file to the end of the uninterrupted run.
+    from pnm_petsc.model.config import ConfigError
+    from pnm_petsc.running.control import Interrupted
+
+    path = tmp_path / "part.h5"
+    monkeypatch.setenv("PNM_PETSC_SIGNAL_AT_STEP", "10")
+    with pytest.raises(Interrupted):
+        pnm_petsc.run(cfg, out=path)
+    monkeypatch.delenv("PNM_PETSC_SIGNAL_AT_STEP")
+    with pnm_petsc.RunFile(path) as f:
+        assert f.status == "checkpoint" and f.summary["steps"] == 10
+    with pnm_petsc.resume(path) as f, pnm_petsc.RunFile(runs["path"]) as ref:
+        assert f.status == "complete" and f.summary["steps"] == ref.summary["steps"] > 10
+        for k in ("t", "P_inj", "S", "u_max"):
+            np.testing.assert_allclose(f.timeseries[k], ref.timeseries[k], rtol=1e-10,
+                                       err_msg=k)
+        # the part's own command, as a restart from the command line records it
+        assert f.provenance["restarts"] == 1
+        assert "-m pnm_petsc --restart " in f.provenance["restart1_command"]
+    # run control may change, physics may not (named in the error)
+    with pytest.raises(ConfigError, match="E_star cannot change on restart"):
+        pnm_petsc.resume(path, E_star=1e5)
+    with pnm_petsc.resume(path, stop="pv:0.5") as f:
+        assert f.status == "complete" and f.summary["PV_end"] == pytest.approx(0.5)
+    with pytest.raises(ConfigError, match="holds no checkpoint|cannot read"):
+        pnm_petsc.resume(tmp_path / "none.h5")
+
+
 def test_run_takes_names_mappings_and_both_communicators(cfg):
     from mpi4py import MPI
     from petsc4py import PETSc
