@@ -30,7 +30,7 @@ help:
 	@echo "make run       the default case (case A, 80 x 80) on NP=$(NP) ranks"
 	@echo "make lint      ruff"
 	@echo "make bench     performance benchmark, 64^2 to 1024^2, then run-file I/O (about 50 min; bench/RESULTS.md)"
-	@echo "make bench-scale  case A on 1024^2 to percolation on NP ranks, restartable (about 3 h; runs/scale/README.md)"
+	@echo "make bench-scale  case A on 1024^2 to percolation on NP ranks, in parts (many hours on 2 cores; runs/scale/README.md)"
 	@echo "make verify    verification report (under an hour; runs/verification/REPORT.md)"
 
 install: system-packages venv

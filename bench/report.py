@@ -384,8 +384,9 @@ def _projection(cases):
                       f"later steps of the 1024 x 1024 run if there is one, else on the capped "
                       f"runs), until that reaches "
                       f"the batch, which here is {100 * proj[3]:.0f} % of the invasion; S_p of "
-                      f"{proj[2]}). The steps grow as the side where the front limits them, "
-                      f"so a larger fill_batch does not shorten that part.")
+                      f"{proj[2]}). While the front limits them the steps grow as "
+                      f"I^(1 - beta) (as the side for a compact front, beta = 0.5), and a "
+                      f"larger fill_batch does not shorten them.")
     else:
         steps_text = "Steps: 600 assumed (no capped run measured its front)."
     ranks = ", ".join(map(str, PROJECT_RANKS))

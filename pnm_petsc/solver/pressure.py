@@ -159,6 +159,7 @@ class PressureProblem:
         self._setups = 0
         self.noise_stops = 0  # set iterations ended on a meniscus flipping back (see below)
         self.single_flips = 0  # set updates that flipped one meniscus (_update_set)
+        self._fewest, self._tries, self._last_flip = np.inf, SET_BLOCK_TRIES, None
 
     def _make_ksp(self):
         ksp = PETSc.KSP().create(comm=self.lat.comm)
@@ -394,9 +395,10 @@ class PressureProblem:
 
         With an iterative preconditioner, a solve of ``p`` after an assembly stops at
         ``loose_rtol`` (1e-4) while each update lowers the violations: while the set
-        changes, its pressures only decide the next set. Once a set holds on such a solve, ``p`` is
-        solved again to the KSP's tolerance from there, and the set is checked on that: the
-        loop ends only on a set that holds on a full solve, so its fixed point is the same.
+        changes, its pressures only decide the next set. Once a set holds on such a solve,
+        ``p`` is solved again to the KSP's tolerance from there, and the set is checked on
+        that: the loop ends only on a set that holds on a full solve, so its fixed point is
+        the same.
         Once the violations stop falling the solves are full ones: on 1024 x 1024 case A
         the loose solves' error alone kept the all-at-once update from settling (27 set
         iterations where full solves took 9).
