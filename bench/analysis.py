@@ -51,9 +51,10 @@ def front_rate(c):
     Until the front has about ``fill_batch`` flowing menisci a step fills all of them (the
     rest of the batch has nothing to fill, README model note 3). A compact cluster's front
     grows as the square root of its size ``I``; at low capillary number fewer of its menisci
-    flow, and the 1024 x 1024 run measured ``beta`` falling from 0.40 (steps 1-40) to 0.24
-    (steps 60-80). Fitted (log-log least squares, ``beta`` at most ``FRONT_BETA_MAX``) on the
-    second half of a capped run's steps if they are all such steps.
+    flow: the 1024 x 1024 run measured ``beta`` 0.27-0.40 over 40-step windows and 0.31 over
+    steps 101-200 (241 flowing menisci at 28 600 invaded pores). Fitted (log-log least
+    squares, ``beta`` at most ``FRONT_BETA_MAX``) on the second half of a capped run's steps
+    if they are all such steps.
     """
     I = np.asarray(c["series"]["S"], dtype=float) * c["n_pores"]
     if I.size < 4:
