@@ -714,18 +714,13 @@ def resume(path, comm=None, progress=None, petsc_options=None, **run_control):
         As for :func:`run`.
     """
     from .cli import restart_config
+    from .model.config import _toml_value
 
     path = os.fspath(path)
-    overrides = [f"{k}={_override_value(v)}" for k, v in run_control.items()]
+    overrides = [f"{k}={_toml_value(v)}" for k, v in run_control.items()]
     cfg = restart_config(path, overrides)
     comm = petsc_comm(comm)
     hook = _progress_hook(progress, comm.tompi4py().rank == 0)
-    argv = ["--restart", shlex.quote(path), *(w for o in overrides for w in ("--set", o))]
+    argv = ["--restart", shlex.quote(path),
+            *(w for o in overrides for w in ("--set", shlex.quote(o)))]
     return _run_to_file(cfg, path, comm, hook, petsc_options, restart=path, argv=argv)
-
-
-def _override_value(v):
-    """A Python value as ``--set KEY=VALUE`` writes it."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return str(v)

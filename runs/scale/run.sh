@@ -21,11 +21,12 @@ OUT=${OUT:-runs/scale/out}
 mkdir -p "$OUT"
 f=$OUT/A$SIDE-fb$FB
 status=$("$PY" - "$f.h5" <<'PYEOF'
-import sys, h5py
+import sys
+from pnm_petsc.post.reader import RunFile, RunFileError
 try:
-    with h5py.File(sys.argv[1], "r") as h:
-        print(h["summary"].attrs.get("status", "none"))
-except (OSError, KeyError):
+    with RunFile(sys.argv[1]) as run:
+        print(run.status)
+except (OSError, RunFileError):
     print("none")
 PYEOF
 )
