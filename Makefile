@@ -21,11 +21,12 @@ DEBIAN_PACKAGES := python3-petsc4py python3-petsc4py-real libpetsc-real-dev pyth
 # From PyPI, into the venv: the test tools (vtk's XDMF reader checks the ParaView files).
 PIP_TEST_PACKAGES := "pytest>=7" ruff hypothesis "vtk==9.7.2"
 
-.PHONY: install system-packages venv test test-fresh test-slurm lint run bench bench-scale verify clean help
+.PHONY: install system-packages venv test test-quick test-fresh test-slurm lint run bench bench-scale verify clean help
 
 help:
 	@echo "make install   Debian packages (as root), a venv with system site packages, the package"
 	@echo "make test      the test suite (pytest, under 10 minutes on 2 cores)"
+	@echo "make test-quick  the unit tests only (one piece each, under a minute)"
 	@echo "make test-fresh  make install + make test in a new minimal Debian 12 root (root only)"
 	@echo "make run       the default case (case A, 80 x 80) on NP=$(NP) ranks"
 	@echo "make lint      ruff"
@@ -58,6 +59,9 @@ venv:
 
 test:
 	$(PY) -m pytest -q tests
+
+test-quick:
+	$(PY) -m pytest -q -m unit tests
 
 # The README's two commands on a fresh machine: a minimal Debian 12 root (mmdebstrap),
 # the committed HEAD cloned into it, `make install` and `make test` run there by chroot.

@@ -19,25 +19,18 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .model.config import Config, ConfigError, case_names
+from .model.config import Config, ConfigError, case_names, toml_value
 from .model.errors import ConvergenceError, PhysicsError, PnmError
 from .model.version import __version__
 from .post.plotting import compare, plot
-from .post.reader import RunFile, Snapshot
+from .post.reader import RunFile
+from .post.result import Result, ResultSnapshot, haines_table
+from .solver.gather import check_names
 
 __all__ = ["Config", "ConfigError", "ConvergenceError", "PhysicsError", "Result",
            "ResultSnapshot", "RunFile", "Simulation", "State", "case_names", "compare",
            "plot", "resume", "run", "__version__"]
 
-#: The fields of a snapshot, named and shaped as in the run file (README, "The run file").
-SNAPSHOT_FIELDS = ("s", "p", "trapped", "u", "r_x", "r_y", "open_x", "open_y")
-#: Pore fields (``(Nx, Ny)``) and node fields (``(Nx+1, Ny+1, 2)``) a state can gather;
-#: ``r_x``/``open_x`` (``(Nx, Ny+1)``) and ``r_y``/``open_y`` (``(Nx+1, Ny)``) are the
-#: x- and y-edge components of the node fields ``r`` and ``open``.
-PORE_FIELDS = ("s", "p", "trapped", "t_invaded")
-NODE_FIELDS = ("u", "r", "open")
-_EDGE_FIELDS = ("r_x", "r_y", "open_x", "open_y")
-_FLAGS = ("trapped", "open", "open_x", "open_y")
 #: Pores invaded at the start: the four at the centre (MODEL.md section 4).
 _INLET_PORES = 4
 
@@ -86,114 +79,6 @@ def petsc_comm(comm=None):
         return PETSc.Comm(comm)
     raise TypeError(f"comm must be an mpi4py or petsc4py communicator, got "
                     f"{type(comm).__name__}")
-
-
-def _option_items(options):
-    """``[(name, value)]`` from a mapping or a command line (a string or its words).
-
-    Names go without the leading dash; a value of None or True makes a flag (no value).
-    """
-    from .running.entry import is_number
-
-    if options is None:
-        return []
-    if isinstance(options, Mapping):
-        pairs = list(options.items())
-    else:
-        words = shlex.split(options) if isinstance(options, str) else [str(w) for w in options]
-        pairs, i = [], 0
-        while i < len(words):
-            name = words[i]
-            if not name.startswith("-") or is_number(name):
-                raise ValueError(f"petsc_options: {name!r} is not an option name "
-                                 "(PETSc options start with '-')")
-            # as on the command line: the next word is the value unless it is an option
-            nxt = words[i + 1] if i + 1 < len(words) else None
-            value = nxt if nxt is not None and (not nxt.startswith("-") or is_number(nxt)) \
-                else None
-            pairs.append((name, value))
-            i += 1 if value is None else 2
-    items = []
-    for name, value in pairs:
-        key = str(name).lstrip("-")
-        if not key:
-            raise ValueError(f"petsc_options: empty option name {name!r}")
-        if value is None or value is True:
-            items.append((key, None))
-        else:
-            items.append((key, "false" if value is False else str(value)))
-    return items
-
-
-class _PetscOptions:
-    """PETSc options in the global database while the solvers read them, and gone after.
-
-    Options set from code stay in the database, where every later solver would read them:
-    each ``with`` block puts this run's options in and restores what was there before.
-    """
-
-    def __init__(self, options):
-        self.items = _option_items(options)
-        self._saved = []
-
-    def __enter__(self):
-        if self.items:
-            from petsc4py import PETSc
-
-            db = PETSc.Options()
-            before = db.getAll()
-            self._saved = [(k, k in before, before.get(k)) for k, _ in self.items]
-            for k, v in self.items:
-                db.setValue(k, v)
-        return self
-
-    def __exit__(self, *exc):
-        if self._saved:
-            from petsc4py import PETSc
-
-            db = PETSc.Options()
-            for k, had, old in reversed(self._saved):
-                if had:
-                    db.setValue(k, old)
-                else:
-                    db.delValue(k)
-            self._saved = []
-        return False
-
-
-# ------------------------------------------------------------------ gathering
-def _gather(sim, names):
-    """Global arrays of the named fields on rank 0 (None elsewhere); collective.
-
-    For what the caller asked for (a state's :meth:`State.gather`, the snapshots of an
-    in-memory run): the time loop itself never gathers.
-    """
-    _check_names(names)
-    pores, nodes = sim.fields()
-    pores = {**pores, "t_invaded": sim.t_invaded}
-    lat, out, full_nodes = sim.lat, {}, {}
-    for name in names:
-        base, _, edge = name.partition("_")
-        if name in pores:
-            full = lat.gather_pores(np.asarray(pores[name], dtype=float))
-        else:
-            if base not in full_nodes:
-                full_nodes[base] = lat.gather_nodes(np.asarray(nodes[base], dtype=float))
-            full = full_nodes[base]
-            # the run file's edge arrays: x-edges (Nx, Ny+1), y-edges (Nx+1, Ny)
-            if full is not None and edge:
-                full = full[:-1, :, 0] if edge == "x" else full[:, :-1, 1]
-        if full is not None:
-            full = full.astype(np.int8) if name in _FLAGS else np.ascontiguousarray(full)
-        out[name] = full
-    return out
-
-
-def _check_names(names):
-    for name in names:
-        if name not in PORE_FIELDS + NODE_FIELDS + _EDGE_FIELDS:
-            raise KeyError(f"no field {name!r} (pores: {', '.join(PORE_FIELDS)}; nodes: "
-                           f"{', '.join(NODE_FIELDS)}; edges: r_x r_y open_x open_y)")
 
 
 # ------------------------------------------------------------------ stepping
@@ -251,11 +136,10 @@ class State:
     def _block(self, name):
         if name not in self._fields:
             self._check_current(f"field {name!r}")
-            sim = self._sim
-            pores, nodes = sim.fields()
-            if name == "t_invaded":
-                block = sim.t_invaded.copy()
-            elif name in pores:
+            from .solver.gather import owned
+
+            pores, nodes = owned(self._sim)
+            if name in pores:
                 block = np.array(pores[name])
             else:
                 block = np.moveaxis(nodes[name], 0, -1).copy()
@@ -297,9 +181,11 @@ class State:
         RuntimeError
             The simulation has stepped on since this state.
         """
-        _check_names([name])
+        check_names([name])
         self._check_current(f"gather({name!r})")
-        return _gather(self._sim, [name])[name]
+        from .solver.gather import gather
+
+        return gather(self._sim, [name])[name]
 
 
 class Simulation:
@@ -316,6 +202,10 @@ class Simulation:
         "pressure_pc_type": "gamg"}`` or ``"-pressure_pc_type gamg -mech_snes_monitor"``
         (a value of None or True gives a flag). They are in PETSc's options database only
         while this simulation's solvers read them.
+    observers : sequence, optional
+        Observers of the run driver (:mod:`pnm_petsc.solver.driver`): objects with
+        ``snapshot(sim, label)`` (percolation, every ``snapshot_pv``, the end) and/or
+        ``after_step(driver)``, told as :meth:`steps` goes.
 
     Notes
     -----
@@ -324,14 +214,17 @@ class Simulation:
     :meth:`close` (or a ``with`` block).
     """
 
-    def __init__(self, cfg, comm=None, petsc_options=None):
-        from .solver.simulation import Simulation as SolverSimulation
-
+    def __init__(self, cfg, comm=None, petsc_options=None, observers=()):
         self.cfg = as_config(cfg)
         self.comm = petsc_comm(comm)
-        self._options = _PetscOptions(petsc_options)
+        from .solver.driver import RunDriver
+        from .solver.options import OptionsScope
+        from .solver.simulation import Simulation as SolverSimulation
+
+        self._options = OptionsScope(petsc_options)
         with self._options:
             self._sim = SolverSimulation(self.cfg, self.comm)
+        self._driver = RunDriver(self._sim, observers)
         self.rank, self.size = self._sim.lat.mpi.rank, self._sim.lat.mpi.size
 
     def __repr__(self):
@@ -385,7 +278,7 @@ class Simulation:
         ``steps()`` continues from there.
         """
         sim = self._open()
-        loop = sim.steps()
+        loop = self._driver.steps()
         while True:
             with self._options:
                 try:
@@ -415,7 +308,7 @@ class Simulation:
     @property
     def haines(self):
         """The Haines jumps so far: ``step, t, P_before, P_after, drop -> (n,)`` arrays."""
-        return _haines(self._open().record.haines)
+        return haines_table(self._open().record.haines)
 
     def gather(self, name):
         """:meth:`State.gather` of the current state; collective."""
@@ -427,155 +320,15 @@ class Simulation:
             self._sim.destroy()
 
 
-def _haines(rows):
-    h = np.asarray(rows, dtype=float).reshape(-1, 5)
-    return {name: h[:, k].astype(np.int64) if name == "step" else h[:, k].copy()
-            for k, name in enumerate(("step", "t", "P_before", "P_after", "drop"))}
-
-
-# ------------------------------------------------------------------ in-memory results
-class ResultSnapshot(Snapshot):
-    """One snapshot of an in-memory :class:`Result`: a run file's
-    :class:`~pnm_petsc.post.reader.Snapshot` (attributes ``t, PV, step, label`` on every
-    rank, ``snap["s"]``, :meth:`fields`, :meth:`node_xy`) whose fields are in memory, on
-    rank 0 only."""
-
-    def __init__(self, run, index, attrs, fields):
-        # not Snapshot.__init__: nothing to read from a file
-        self.run, self.index, self.name = run, index, f"{index:04d}"
-        self.attrs = dict(attrs)
-        self.t, self.PV = attrs["t"], attrs["PV"]
-        self.step, self.label = attrs["step"], attrs["label"]
-        self._arrays = dict(fields)
-
-    def keys(self):
-        """Names of the fields (none on ranks other than 0)."""
-        return list(self._arrays)
-
-    def __contains__(self, name):
-        return name in self._arrays
-
-    def __getitem__(self, name):
-        if name not in self._arrays:
-            where = "" if self._arrays else " (fields are gathered on rank 0 only)"
-            raise KeyError(f"snapshot {self.name} has no field {name!r}{where}")
-        return self._arrays[name]
-
-    def fields(self):
-        """Every field, ``name -> array`` (``{}`` on ranks other than 0)."""
-        return dict(self._arrays)
-
-
-class Result:
-    """A run kept in memory: what :func:`run` returns without ``out``.
-
-    It has the attribute names of :class:`~pnm_petsc.post.reader.RunFile`, so that
-    everything that reads a run file (``pnm_petsc.plot``, ``pnm_petsc.compare``) reads it
-    too: ``config`` (dict, as ``/config``), ``summary`` (dict, with ``status``),
-    ``timeseries`` (``name -> array``), ``haines``, ``snapshots`` and :meth:`snapshot`,
-    ``network``, ``t_invaded``, ``Nx``, ``Ny``, ``status``; ``path`` is None. Also
-    ``cfg``, the :class:`Config`, and ``fields``, the final snapshot's fields.
-
-    Scalars and series are on every rank; the fields (snapshots, ``network``,
-    ``t_invaded``) were gathered to rank 0 when they were taken and are there only.
-    """
-
-    path = None
-    closed = False
-
-    def __init__(self, cfg, summary, record, network, snapshots, t_invaded):
-        self.cfg = cfg
-        self.config = {k: None if v == "none" else v for k, v in cfg.to_attrs().items()}
-        self.summary = dict(summary)
-        self.timeseries = {k: np.asarray(v) for k, v in record.series.items()}
-        self.haines = _haines(record.haines)
-        self.network = dict(network)
-        self.t_invaded = t_invaded
-        self.snapshots = [ResultSnapshot(self, k, attrs, fields)
-                          for k, (attrs, fields) in enumerate(snapshots)]
-
-    @property
-    def Nx(self):
-        return self.cfg.Nx
-
-    @property
-    def Ny(self):
-        return self.cfg.Ny
-
-    @property
-    def name(self):
-        return self.cfg.name
-
-    @property
-    def status(self):
-        """``'complete'``, or ``'failed'`` (the result attached to a run's error)."""
-        return self.summary["status"]
-
-    @property
-    def fields(self):
-        """The fields of the last snapshot (``end`` if the run finished); rank 0 only."""
-        return self.snapshots[-1].fields() if self.snapshots else {}
-
-    def snapshot(self, which):
-        """A snapshot by position (``int``, negative from the end) or by label
-        (``'percolation'``, ``'end'``, ``'pv0.5'``; the first with that label)."""
-        if isinstance(which, int | np.integer) and not isinstance(which, bool):
-            try:
-                return self.snapshots[int(which)]
-            except IndexError:
-                raise IndexError(f"the run has {len(self.snapshots)} snapshots, no snapshot "
-                                 f"{which}") from None
-        for s in self.snapshots:
-            if s.label == which:
-                return s
-        labels = ", ".join(str(s.label) for s in self.snapshots) or "none"
-        raise KeyError(f"the run has no snapshot labelled {which!r} (labels: {labels})")
-
-    def close(self):
-        """Nothing to close (for code written for a RunFile)."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def __repr__(self):
-        return (f"<Result {self.name!r} {self.Nx} x {self.Ny}, {self.status}, "
-                f"{len(self.snapshots)} snapshots>")
-
-
-class _Keeper:
-    """The run file writer's part in an in-memory run: the snapshots, gathered to rank 0
-    when they are taken (as the writer gathers them without parallel HDF5)."""
-
-    def __init__(self, sim):
-        lat = sim.lat
-        self.root = lat.mpi.rank == 0
-        r0 = lat.gather_nodes(sim.r0)
-        inlet = lat.gather_pores(sim.inlet.astype(float))
-        self.network = (dict(r0_x=r0[:-1, :, 0].copy(), r0_y=r0[:, :-1, 1].copy(),
-                             inlet=inlet.astype(np.int8)) if self.root else {})
-        self.snapshots = []
-
-    def snapshot(self, sim, label):
-        fields = _gather(sim, SNAPSHOT_FIELDS)
-        attrs = dict(t=sim.t, PV=sim.pv, step=sim.step, label=label)
-        self.snapshots.append((attrs, fields if self.root else {}))
-
-    def result(self, sim, status="complete", error=""):
-        t_invaded = _gather(sim, ["t_invaded"])["t_invaded"]
-        summary = {**sim.summary(), "version": __version__, "status": status, "error": error}
-        return Result(sim.cfg, summary, sim.record, self.network, self.snapshots, t_invaded)
-
-
 # ------------------------------------------------------------------ run
 def _progress_hook(progress, root):
     """``hook(sim)`` for the solver's loop from ``run``'s ``progress`` (None: nothing)."""
     if progress is None or progress is False:
         return None
     if callable(progress):
-        return lambda sim: progress(State(sim))
+        from .solver.driver import EveryStep
+
+        return EveryStep(lambda sim: progress(State(sim)))
     if isinstance(progress, bool | int | float):
         every = 5.0 if progress is True else float(progress)
         if not every >= 0:
@@ -637,21 +390,22 @@ def run(cfg, out=None, comm=None, progress=None, petsc_options=None):
 
 
 def _check_out(out, cfg):
-    from .cli import _check_space, _check_writable
+    from .running.outpath import check_out
 
     try:
-        _check_writable(out)
-        _check_space(out, cfg)
+        check_out(out, cfg)
     except ConfigError as err:
         # the command line's checks of --out, told as the argument's name here
         raise ConfigError("out", "out" + err.message.removeprefix("--out")) from None
 
 
 def _run_in_memory(cfg, comm, hook, petsc_options):
+    from .running.keeper import Keeper
+
     with Simulation(cfg, comm, petsc_options) as sim:
         solver = sim._sim
-        solver.progress = hook
-        keeper = solver.writer = _Keeper(solver)
+        keeper = Keeper(solver)
+        sim._driver.observers += [keeper] + ([hook] if hook is not None else [])
         try:
             for _ in sim.steps():
                 pass
@@ -675,8 +429,10 @@ def _run_to_file(cfg, out, comm, hook, petsc_options, restart=None, argv=None):
         # The provenance's command line is the one that repeats this run.
         argv = ["run", *(w for o in cfg.to_overrides() for w in ("--set", shlex.quote(o))),
                 "--out", shlex.quote(out)]
+    from .solver.options import OptionsScope
+
     main = threading.current_thread() is threading.main_thread()
-    with _PetscOptions(petsc_options):
+    with OptionsScope(petsc_options):
         outcome = execute(cfg, out, comm, restart, argv=argv, verbose=False, progress=hook,
                           signals=None if main else _NO_SIGNALS)
     if outcome.status != EXIT_OK:
@@ -713,11 +469,10 @@ def resume(path, comm=None, progress=None, petsc_options=None, **run_control):
     ConvergenceError, PhysicsError, pnm_petsc.running.control.Interrupted
         As for :func:`run`.
     """
-    from .cli import restart_config
-    from .model.config import _toml_value
+    from .solver.checkpoint import restart_config
 
     path = os.fspath(path)
-    overrides = [f"{k}={_toml_value(v)}" for k, v in run_control.items()]
+    overrides = [f"{k}={toml_value(v)}" for k, v in run_control.items()]
     cfg = restart_config(path, overrides)
     comm = petsc_comm(comm)
     hook = _progress_hook(progress, comm.tompi4py().rank == 0)

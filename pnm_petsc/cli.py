@@ -11,6 +11,8 @@ import sys
 from .model.config import ConfigError, describe_fields, resolve
 from .model.errors import EXIT_BAD_INPUT, EXIT_OK
 from .running.entry import collective_main, quiet_broken_pipe, rank_from_env, split_petsc_args
+from .running.outpath import check_out
+from .solver.checkpoint import restart_config
 
 USAGE = """\
 python -m pnm_petsc [run] [CASE.toml] [--set KEY=VALUE ...] [--out RUN.h5] [PETSc options]
@@ -65,9 +67,6 @@ TOOLS = {
     "aggregate": "post.aggregate:aggregate_main",
 }
 
-#: Keys a restart may change (run control); the physics stays that of the checkpoint.
-RESTART_KEYS = ("stop", "max_steps", "snapshot_pv", "checkpoint_every_s", "couple_max_it")
-
 
 def main(argv=None):
     """Entry point; returns the exit status. A closed stdout (``| head``) ends it quietly."""
@@ -113,78 +112,12 @@ def _main(argv):
         else:
             cfg = resolve(args.target, args.overrides)
             out = args.out or os.path.join("runs", "out", f"{cfg.name}.h5")
-        _check_writable(out)
-        _check_space(out, cfg)
+        check_out(out, cfg)
     except ConfigError as exc:
         if root:
             print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     return _run(cfg, out, petsc_args, args.progress, args.restart, argv)
-
-
-def restart_config(path, overrides):
-    """The configuration stored in a checkpointed run file, with run-control overrides."""
-    from .model.config import FIELDS, Config, parse_override
-
-    try:
-        import h5py
-
-        with h5py.File(path, "r") as f:
-            if "checkpoint" not in f or "config" not in f:
-                raise ConfigError("--restart", f"--restart: {path!r} holds no checkpoint "
-                                               "(not a pnm_petsc run file, or written before "
-                                               "its first checkpoint)")
-            attrs = dict(f["config"].attrs)
-    except OSError as exc:
-        raise ConfigError("--restart", f"--restart: cannot read {path!r}: {exc}") from None
-    d = {k: (v.item() if hasattr(v, "item") else v) for k, v in attrs.items() if k in FIELDS}
-    d = {k: (None if isinstance(v, str) and v == "none" else v) for k, v in d.items()}
-    if d.get("E") is not None:
-        d.pop("E_star", None)  # resolved from E and nu
-    for text in overrides:
-        key, value = parse_override(text)
-        if key not in RESTART_KEYS:
-            raise ConfigError(key, f"--set: {key} cannot change on restart (the checkpoint's "
-                                   f"physics stays); allowed: {', '.join(RESTART_KEYS)}")
-        d[key] = value
-    return Config.from_dict(d)
-
-
-def estimated_bytes(cfg):
-    """A generous estimate of a run file's size (snapshots, checkpoint, series)."""
-    n = cfg.Nx * cfg.Ny
-    span = cfg.stop_value if cfg.stop_kind == "pv" else 1.0
-    snapshots = (span / cfg.snapshot_pv if cfg.snapshot_pv > 0 else 0) + 3
-    # per snapshot about 51 bytes a pore (s, p, trapped, u, r and open flags of the edges),
-    # the checkpoint about 100, and the series of up to n steps about 150 a step
-    return int(n * (51 * snapshots + 100 + 150))
-
-
-def _check_space(out, cfg):
-    import shutil
-
-    probe = os.path.dirname(os.path.abspath(out))
-    while not os.path.exists(probe):
-        probe = os.path.dirname(probe)
-    free = shutil.disk_usage(probe).free
-    need = 2 * estimated_bytes(cfg)  # a checkpoint copies the file once
-    if need > free:
-        raise ConfigError("--out", f"--out: the run file may need about {need / 1e9:.3g} GB "
-                                   f"(with its checkpoint copy) but {probe!r} has "
-                                   f"{free / 1e9:.3g} GB free; free space, choose another "
-                                   "--out, or raise snapshot_pv")
-
-
-def _check_writable(out):
-    d = os.path.dirname(os.path.abspath(out)) or "."
-    probe = d
-    while not os.path.exists(probe):
-        probe = os.path.dirname(probe)
-    if not os.access(probe, os.W_OK):
-        raise ConfigError("--out", f"--out: cannot write {out!r} (directory {probe!r} is not "
-                                   "writable)")
-    if os.path.isdir(out):
-        raise ConfigError("--out", f"--out: {out!r} is a directory, expected a file name")
 
 
 def _run(cfg, out, petsc_args, progress_every, restart, argv):

@@ -23,14 +23,18 @@ MPI_ENV = {
 }
 
 
-def run_cli(args, np=None, timeout=300, check=True):
-    """Run ``python -m pnm_petsc ARGS`` (under ``mpiexec -n np`` if given)."""
-    return run_python(["-m", "pnm_petsc", *args], np, timeout, check)
+def run_cli(args, np=None, timeout=300, check=True, **faults):
+    """Run ``python -m pnm_petsc ARGS`` (under ``mpiexec -n np`` if given); ``faults``
+    (``signal_at=N``, ``fault="RANK:STEP"``) go to ``tests/inject.py``."""
+    return run_python(["-m", "pnm_petsc", *args], np, timeout, check, **faults)
 
 
-def run_python(args, np=None, timeout=300, check=True):
-    """Run ``python ARGS`` from the repository root (under ``mpiexec -n np`` if given)."""
-    cmd = [sys.executable, *args]
+def run_python(args, np=None, timeout=300, check=True, **faults):
+    """Run ``python ARGS`` from the repository root (under ``mpiexec -n np`` if given),
+    through the fault launcher ``tests/inject.py`` if ``faults`` are given."""
+    from inject import command
+
+    cmd = command(*args, **faults) if faults else [sys.executable, *args]
     if np is not None:
         mpiexec = shutil.which("mpiexec")
         if mpiexec is None:

@@ -3,12 +3,74 @@
 The heap-based invasion percolation lives in :mod:`pnm_petsc.verify.ipref`.
 """
 
+import h5py
 import numpy as np
 
 # The invasion-percolation reference is shared with the verification report.
 from pnm_petsc.verify.ipref import DIRS, invasion_percolation, throat_radius
 
-__all__ = ["DIRS", "floating_row_force", "invasion_percolation", "net_fluxes", "throat_radius"]
+__all__ = ["DIRS", "VOLATILE", "floating_row_force", "invasion_percolation", "net_fluxes",
+           "run_sim", "runfile_contents", "runfile_diff", "solid", "throat_radius"]
+
+#: What depends on the wall clock, the machine or the command line, not on the run.
+VOLATILE = ("provenance", "wall_s", "wall_before", "write_s", "rss_max_mb")
+
+
+def runfile_contents(path, skip=VOLATILE):
+    """Every dataset, its storage and its attributes in a run file (``name``,
+    ``name#storage``: chunks and filters, ``name@attr``), but those whose name contains a
+    word of ``skip``."""
+    out = {}
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            out[name] = obj[...]
+            out[f"{name}#storage"] = np.array(repr((obj.chunks, obj.compression,
+                                                    obj.compression_opts, obj.shuffle)))
+        for k, v in obj.attrs.items():
+            out[f"{name}@{k}"] = v
+
+    with h5py.File(path, "r") as f:
+        f.visititems(visit)
+    return {k: v for k, v in out.items() if not any(w in k for w in skip)}
+
+
+def runfile_diff(a, b, skip=VOLATILE):
+    """The names whose values differ between run files ``a`` and ``b`` (or that only one
+    has), compared exactly (``nan`` equal to ``nan``): ``[]`` for the same run."""
+    da, db = runfile_contents(a, skip), runfile_contents(b, skip)
+    bad = sorted(set(da) ^ set(db))
+    for k in sorted(set(da) & set(db)):
+        x, y = np.asarray(da[k]), np.asarray(db[k])
+        same = x.shape == y.shape and x.dtype == y.dtype and (
+            np.array_equal(x, y, equal_nan=True) if x.dtype.kind in "fc"
+            else np.array_equal(x, y))
+        if not same:
+            bad.append(k)
+    return bad
+
+
+def run_sim(**kw):
+    """A 16 x 16 run (one pore a step, MODEL.md section 8 literally, unless ``kw`` says
+    otherwise) to its stop rule: ``(simulation, summary, series as arrays)``."""
+    from petsc4py import PETSc
+
+    from pnm_petsc.model.config import Config
+    from pnm_petsc.solver.simulation import Simulation
+
+    base = dict(Nx=16, Ny=16, lam=0.3, seed=2, fill_tol=0.0)
+    base.update(kw)
+    sim = Simulation(Config.from_dict(base), PETSc.COMM_WORLD)
+    summary = sim.run()
+    return sim, summary, {k: np.asarray(v) for k, v in sim.record.series.items()}
+
+
+def solid(lat, cfg):
+    """The solid's solver on its problem (MODEL.md section 6), for tests of the solid alone."""
+    from pnm_petsc.solver.solid_problem import SolidProblem
+    from pnm_petsc.solver.solid_solver import SolidSolver
+
+    return SolidSolver(SolidProblem(lat, cfg), cfg)
 
 
 def net_fluxes(cfg, p, s, invaded, trapped, r_nodes, active=None):

@@ -16,18 +16,16 @@ petsc4py.init(sys.argv[:1])
 from petsc4py import PETSc  # noqa: E402
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from helpers import floating_row_force  # noqa: E402
+from helpers import floating_row_force, solid  # noqa: E402
 
 from pnm_petsc.solver.lattice import Lattice  # noqa: E402
-from pnm_petsc.solver.mechanics import MechanicsProblem  # noqa: E402
 
 A, D, H0, E_STAR = 1e-3, 2e-3, 1e-4, 500e3
 K0 = 2.0 * E_STAR * math.sqrt(A * H0 / 2.0)
 F0 = 4.0 / 3.0 * E_STAR * math.sqrt(A / 2.0) * H0**1.5
 
 lat = Lattice(8, 4, PETSc.COMM_WORLD)
-mech = MechanicsProblem(lat, types.SimpleNamespace(a=A, D=D, h0=H0, E_star=E_STAR,
-                                                   k_stab=1e-6 * K0))
+mech = solid(lat, types.SimpleNamespace(a=A, D=D, h0=H0, E_star=E_STAR, k_stab=1e-6 * K0))
 mech.force[...] = floating_row_force(lat, F0, 23)
 mech.solve()
 u = lat.gather(lat.node_da, mech.u)

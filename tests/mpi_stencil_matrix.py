@@ -12,17 +12,17 @@ import numpy as np
 import petsc4py
 
 petsc4py.init(sys.argv[:1])
+from helpers import solid  # noqa: E402
 from petsc4py import PETSc  # noqa: E402
 
 from pnm_petsc.model.config import Config  # noqa: E402
 from pnm_petsc.solver.assembly import StencilMatrix  # noqa: E402
 from pnm_petsc.solver.lattice import Lattice  # noqa: E402
-from pnm_petsc.solver.mechanics import MechanicsProblem  # noqa: E402
 
 lat = Lattice(10, 8, PETSc.COMM_WORLD)
-mech = MechanicsProblem(lat, Config.from_dict(dict(Nx=10, Ny=8, contact="mindlin")))
+mech = solid(lat, Config.from_dict(dict(Nx=10, Ny=8, contact="mindlin")))
 cases = [(lat.local_rows[:, None], lat.local_cols, lat.pore_da.createMatrix),
-         (mech._stencil.rows, mech._stencil.cols, lat.node_da.createMatrix)]
+         (*mech.problem.pattern, lat.node_da.createMatrix)]
 rng = np.random.default_rng(1 + lat.mpi.rank)
 worst, shared = 0.0, True
 for rows, cols, make in cases:

@@ -144,18 +144,17 @@ def test_run_file_records_the_command_that_repeats_it(runs, cfg):
     assert os.path.exists(os.path.splitext(runs["path"])[0] + ".xdmf")
 
 
-def test_resume_continues_a_checkpointed_run_as_the_restart_does(runs, cfg, tmp_path,
-                                                                monkeypatch):
-    # A signal (here its test hook, after step 10) stops a run with a checkpoint; resume
-    # continues it in the same file to the end of the uninterrupted run.
+def test_resume_continues_a_checkpointed_run_as_the_restart_does(runs, cfg, tmp_path):
+    # A signal (here tests/inject.py's, after step 10) stops a run with a checkpoint;
+    # resume continues it in the same file to the end of the uninterrupted run.
+    from inject import faults
+
     from pnm_petsc.model.config import ConfigError
     from pnm_petsc.running.control import Interrupted
 
     path = tmp_path / "part.h5"
-    monkeypatch.setenv("PNM_PETSC_SIGNAL_AT_STEP", "10")
-    with pytest.raises(Interrupted):
+    with faults(signal_at=10), pytest.raises(Interrupted):
         pnm_petsc.run(cfg, out=path)
-    monkeypatch.delenv("PNM_PETSC_SIGNAL_AT_STEP")
     with pnm_petsc.RunFile(path) as f:
         assert f.status == "checkpoint" and f.summary["steps"] == 10
     with pnm_petsc.resume(path) as f, pnm_petsc.RunFile(runs["path"]) as ref:
@@ -255,7 +254,7 @@ def test_petsc_options_reach_the_solvers_and_leave_nothing(cfg):
             "pressure_ksp_monitor_cancel": None}
     with pnm_petsc.Simulation(cfg, petsc_options=opts) as sim:
         assert sim._sim.pressure.ksp.getType() == "gmres"
-        assert sim._sim.mech.snes.getType() == "newtontr"
+        assert sim._sim.solid.snes.getType() == "newtontr"
         assert _options() == before  # only while the solvers read them
         next(sim.steps())
         assert _options() == before

@@ -10,6 +10,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import analysis  # noqa: E402
 
+pytestmark = pytest.mark.unit
+
 
 def _grow(n_pores, fill_batch, rate, per_batch, until, beta=0.5):
     """Invaded pores after each step of the recurrence the estimate integrates: a step

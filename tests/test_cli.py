@@ -138,14 +138,9 @@ def test_solver_failure_exits_3_and_records_it(tmp_path):
 
 @pytest.mark.mpi
 def test_an_exception_on_one_rank_ends_all_ranks(tmp_path):
-    import os
-
-    os.environ["PNM_PETSC_FAULT"] = "1:3"
-    try:
-        proc = run_cli(["run", "runs/cases/small.toml", "--set", "Nx=8", "--set", "Ny=8",
-                        "--out", str(tmp_path / "f.h5")], np=2, check=False, timeout=60)
-    finally:
-        del os.environ["PNM_PETSC_FAULT"]
+    proc = run_cli(["run", "runs/cases/small.toml", "--set", "Nx=8", "--set", "Ny=8",
+                    "--out", str(tmp_path / "f.h5")], np=2, check=False, timeout=60,
+                   fault="1:3")
     assert proc.returncode != 0
     assert "injected fault on rank 1 at step 3" in proc.stderr
     assert not (tmp_path / "f.h5").exists()

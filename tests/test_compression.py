@@ -8,14 +8,13 @@ the study index for ``aggregate``, XDMF/VTK) reads them and files of the old lay
 
 import csv
 import os
-import signal
 import subprocess
 import sys
 
 import h5py
 import numpy as np
 import pytest
-from conftest import MPI_ENV, ROOT, interrupt_run, run_cli
+from conftest import MPI_ENV, ROOT, run_cli
 
 from pnm_petsc.post.info import print_info
 from pnm_petsc.post.reader import RunFile
@@ -386,25 +385,15 @@ with h5py.File({str(out)!r}, "w", driver="mpio", comm=c) as f:
 
 
 # ---------------------------------------------------------------------------- restart
-def _interrupt(out, np_=1, wait_lines=3):
-    return interrupt_run([*CASE, "--out", str(out)], signal.SIGUSR1, np_, wait_lines, 0.1)[0]
-
-
 @pytest.mark.mpi
-def test_restart_from_a_compressed_checkpoint_is_exact(runs, tmp_path):
+def test_a_checkpoint_is_compressed_and_float64(tmp_path):
+    # (that a restart from it is the uninterrupted run, bit for bit and with the same
+    # storage, is test_checkpoint's)
     out = tmp_path / "cut.h5"
-    assert _interrupt(out) == 4
+    proc = run_cli([*CASE, "--out", str(out), "--progress", "0"], check=False, signal_at=10)
+    assert proc.returncode == 4, proc.stderr
     with h5py.File(out, "r") as f:
         assert f["summary"].attrs["status"] == "checkpoint"
-        assert f["checkpoint/p"].compression == "gzip" and f["checkpoint/p"].dtype == np.float64
-        stopped = int(f["checkpoint"].attrs["step"])
-    run_cli(["--restart", str(out), "--progress", "0"])
-    a, b = _walk(out), _walk(runs["f32"])
-    with h5py.File(runs["f32"], "r") as f:
-        assert 0 < stopped < f["summary"].attrs["steps"]
-    assert set(a) == set(b)
-    for k in a:
-        if k.split("/")[-1] in ("ksp_its", "snes_its") or any(v in k for v in VOLATILE):
-            continue
-        assert a[k]["dtype"] == b[k]["dtype"] and a[k]["chunks"] == b[k]["chunks"], k
-        np.testing.assert_array_equal(a[k]["value"], b[k]["value"], err_msg=k)
+        for name in ("p", "s", "u", "phi", "psi", "r"):
+            ds = f[f"checkpoint/{name}"]
+            assert ds.compression == "gzip" and ds.dtype == np.float64, name

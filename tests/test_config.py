@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = sorted((ROOT / "runs" / "cases").glob("*.toml"))
 
 
+@pytest.mark.unit
 def test_defaults_resolve_to_model_values():
     c = Config()
     a = 1e-3
@@ -42,6 +43,7 @@ def test_defaults_resolve_to_model_values():
     assert Config.from_dict({}) == c
 
 
+@pytest.mark.unit
 def test_derived_defaults_follow_their_inputs():
     c = Config.from_dict({"a": 2e-3, "q": 1e-8, "E_star": 1e6, "h0": 1e-4})
     assert (c.D, c.rbar) == pytest.approx((4e-3, 1e-3))
@@ -49,11 +51,13 @@ def test_derived_defaults_follow_their_inputs():
     assert c.k_stab == pytest.approx(1e-6 * 2 * 1e6 * math.sqrt(2e-3 * 1e-4 / 2))
 
 
+@pytest.mark.unit
 def test_explicit_values_are_kept():
     c = Config.from_dict({"D": 3e-3, "rbar": 0.4e-3, "dt_max": 5.0, "k_stab": 2.0})
     assert (c.D, c.rbar, c.dt_max, c.k_stab) == (3e-3, 0.4e-3, 5.0, 2.0)
 
 
+@pytest.mark.unit
 def test_young_modulus_and_poisson_ratio_give_e_star():
     c = Config.from_dict({"E": 1e6, "nu": 0.3})
     assert c.E_star == pytest.approx(1e6 / (2 * (1 - 0.09)))
@@ -61,6 +65,7 @@ def test_young_modulus_and_poisson_ratio_give_e_star():
     assert Config.from_dict({"E": 1e6, "nu": 0.0}).E_star == pytest.approx(0.5e6)
 
 
+@pytest.mark.unit
 def test_int_inputs_for_float_fields_become_floats():
     c = Config.from_dict({"E_star": 500000, "theta": 0})
     assert isinstance(c.E_star, float) and isinstance(c.theta, float)
@@ -131,6 +136,7 @@ BAD = [
 ]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("d, field, got", BAD, ids=[f"{f}={g}" for _, f, g in BAD])
 def test_invalid_value_names_field_and_value(d, field, got):
     with pytest.raises(ConfigError) as info:
@@ -144,6 +150,7 @@ def test_invalid_value_names_field_and_value(d, field, got):
     assert isinstance(err, ValueError)
 
 
+@pytest.mark.unit
 def test_messages_state_the_allowed_range():
     cases = {"lam": (1.2, "lam must be in [0, 1), got 1.2"),
              "q": (float("nan"), "q must be a finite number, got nan"),
@@ -156,6 +163,7 @@ def test_messages_state_the_allowed_range():
         assert str(info.value) == message
 
 
+@pytest.mark.unit
 def test_unknown_key_suggests_close_match_and_lists_keys():
     with pytest.raises(ConfigError) as info:
         Config.from_dict({"lamda": 0.3})
@@ -169,6 +177,7 @@ def test_unknown_key_suggests_close_match_and_lists_keys():
     assert "did you mean" not in str(info.value)
 
 
+@pytest.mark.unit
 def test_first_problem_in_field_order_is_reported():
     with pytest.raises(ConfigError) as info:
         Config.from_dict({"name": "", "q": 0, "lam": 2.0, "Nx": 81})
@@ -178,6 +187,7 @@ def test_first_problem_in_field_order_is_reported():
     assert info.value.field == "lam"
 
 
+@pytest.mark.unit
 def test_inviscid_requires_percolation_stop():
     with pytest.raises(ConfigError) as info:
         Config.from_dict({"mu_in": 0.0, "stop": "time:3"})
@@ -185,6 +195,7 @@ def test_inviscid_requires_percolation_stop():
     assert Config.from_dict({"mu_in": 0.0}).mu_in == 0.0
 
 
+@pytest.mark.unit
 def test_stop_is_normalized():
     assert Config(stop=" PV: 2 ").stop == "pv:2"
     c = Config(stop="time:3.5")
@@ -193,6 +204,7 @@ def test_stop_is_normalized():
     assert Config(stop="pv:1e-5").stop_value == 1e-5
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
 def test_every_case_file_loads_and_validates(path):
     first = path.read_text().splitlines()[0]
@@ -204,6 +216,7 @@ def test_every_case_file_loads_and_validates(path):
     assert resolve(str(path), []) == c
 
 
+@pytest.mark.unit
 def test_presets_match_model_table():
     expected = {"A": (500e3, 28e-3, 1e-6, 45e-3), "J": (500e3, 1e-5, 1e-10, 100e-3),
                 "R": (50e3, 1e-3, 1e-6, 45e-3), "T": (200e3, 28e-3, 1e-8, 45e-3)}
@@ -222,6 +235,7 @@ def test_presets_match_model_table():
                                                          0.39e-3, 1.67e-7)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("text, key, value", [
     ("lam=0.5", "lam", 0.5),
     ("mechanics=false", "mechanics", False),
@@ -238,6 +252,7 @@ def test_parse_override(text, key, value):
     assert k == key and v == value and type(v) is type(value)
 
 
+@pytest.mark.unit
 def test_parse_override_errors():
     with pytest.raises(ConfigError, match="key=value"):
         parse_override("lam")
@@ -247,6 +262,7 @@ def test_parse_override_errors():
         parse_override("lamda=0.3")
 
 
+@pytest.mark.unit
 def test_resolve_order_and_sources(tmp_path):
     case = tmp_path / "c.toml"
     case.write_text('# test\nname = "c"\nlam = 0.1\nE_star = 1e6\n')
@@ -263,6 +279,7 @@ def test_resolve_order_and_sources(tmp_path):
     assert resolve(None, []) == Config()
 
 
+@pytest.mark.unit
 def test_missing_and_malformed_case_files(tmp_path):
     missing = tmp_path / "nope.toml"
     with pytest.raises(ConfigError) as info:
@@ -287,6 +304,7 @@ def test_missing_and_malformed_case_files(tmp_path):
         load_case(tmp_path)
 
 
+@pytest.mark.unit
 def test_replace_revalidates_and_rederives():
     c = Config()
     d = c.replace(a=2e-3)
@@ -302,6 +320,7 @@ def test_replace_revalidates_and_rederives():
         c.lam = 0.5
 
 
+@pytest.mark.unit
 def test_to_attrs_is_hdf5_friendly_and_round_trips():
     c = Config(stop="pv:2", name="x")
     attrs = c.to_attrs()
@@ -313,6 +332,7 @@ def test_to_attrs_is_hdf5_friendly_and_round_trips():
     assert Config.from_dict({k: attrs[k] for k in FIELDS}) == c
 
 
+@pytest.mark.unit
 def test_numpy_scalars_are_accepted():
     np = pytest.importorskip("numpy")
     c = Config.from_dict({"Nx": np.int64(40), "lam": np.float64(0.2), "mechanics": np.bool_(0)})
@@ -320,19 +340,23 @@ def test_numpy_scalars_are_accepted():
     assert type(c.Nx) is int and type(c.mechanics) is bool
 
 
+@pytest.mark.unit
 def test_describe_fields_has_one_line_per_key():
-    lines = describe_fields().splitlines()
+    # key lines are indented, the group headings (tests/test_config_table.py) are not
+    lines = [line for line in describe_fields().splitlines() if line.startswith("  ")]
     assert len(lines) == len(FIELDS)
-    for name, line in zip(FIELDS, lines, strict=True):
-        assert line.split()[0] == name
-    assert "in [0, 1)" in lines[FIELDS.index("lam")]
+    assert sorted(line.split()[0] for line in lines) == sorted(FIELDS)
+    by_name = {line.split()[0]: line for line in lines}
+    assert "in [0, 1)" in by_name["lam"]
 
 
+@pytest.mark.unit
 def test_config_error_pickles():
     err = pickle.loads(pickle.dumps(ConfigError("lam", "lam must be in [0, 1), got 1.2")))
     assert (err.field, str(err)) == ("lam", "lam must be in [0, 1), got 1.2")
 
 
+@pytest.mark.unit
 def test_config_module_imports_only_stdlib_and_numpy():
     src = (ROOT / "pnm_petsc" / "model" / "config.py").read_text()
     roots = set()
@@ -342,12 +366,13 @@ def test_config_module_imports_only_stdlib_and_numpy():
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             roots.add(node.module.split(".")[0])  # (its own layer: tests/test_layout.py)
     assert roots <= {"__future__", "collections", "dataclasses", "difflib", "functools", "math",
-                     "numpy", "pathlib", "tomllib", "tomli"}
+                     "numpy", "pathlib", "tomllib", "tomli", "typing"}
 
 
 # ---------------------------------------------------------------------- contact law (#16)
 
 
+@pytest.mark.unit
 def test_contact_law_default_and_mindlin_poisson_ratio():
     assert Config().contact == "normal" and Config().nu is None
     c = Config(contact="mindlin")
@@ -364,6 +389,7 @@ def test_contact_law_default_and_mindlin_poisson_ratio():
         == Config(contact="mindlin")
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("bad, field, shown", [
     ({"contact": "tangential"}, "contact", "'tangential'"),
     ({"contact": 1}, "contact", "1"),
@@ -379,6 +405,7 @@ def test_contact_law_errors_name_the_field(bad, field, shown):
         assert "'normal' or 'mindlin'" in str(err.value)
 
 
+@pytest.mark.unit
 def test_contact_override_is_a_string():
     assert parse_override("contact=mindlin") == ("contact", "mindlin")
     assert "normal|mindlin" in describe_fields()

@@ -15,6 +15,7 @@ NON_NEGATIVE = ("mu_in", "sigma", "snapshot_pv", "checkpoint_every_s")
 not_finite = st.sampled_from([math.nan, math.inf, -math.inf])
 
 
+@pytest.mark.unit
 @settings(max_examples=60, deadline=None)
 @given(field=st.sampled_from(POSITIVE + NON_NEGATIVE), value=not_finite)
 def test_non_finite_numbers_are_refused_by_name(field, value):
@@ -23,6 +24,7 @@ def test_non_finite_numbers_are_refused_by_name(field, value):
     assert err.value.field == field and field in str(err.value)
 
 
+@pytest.mark.unit
 @settings(max_examples=60, deadline=None)
 @given(field=st.sampled_from(POSITIVE), value=st.floats(max_value=0.0, allow_nan=False))
 def test_non_positive_values_are_refused(field, value):
@@ -31,6 +33,7 @@ def test_non_positive_values_are_refused(field, value):
     assert field in str(err.value)
 
 
+@pytest.mark.unit
 @settings(max_examples=60, deadline=None)
 @given(n=st.integers(min_value=-10**6, max_value=10**6))
 def test_network_size_rule(n):
@@ -42,6 +45,7 @@ def test_network_size_rule(n):
             Config.from_dict({"Nx": n, "Ny": 4})
 
 
+@pytest.mark.unit
 @settings(max_examples=80, deadline=None)
 @given(lam=st.floats(allow_nan=True, allow_infinity=True, width=64))
 def test_disorder_range(lam):
@@ -53,6 +57,7 @@ def test_disorder_range(lam):
             Config.from_dict({"lam": lam})
 
 
+@pytest.mark.unit
 @settings(max_examples=60, deadline=None)
 @given(field=st.sampled_from(["mechanics", "trapping"]),
        value=st.one_of(st.integers(), st.floats(allow_nan=False), st.text(max_size=5)))
@@ -61,6 +66,7 @@ def test_booleans_must_be_booleans(field, value):
         Config.from_dict({field: value})
 
 
+@pytest.mark.unit
 @settings(max_examples=60, deadline=None)
 @given(key=st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS))
 def test_unknown_keys_are_errors(key):
@@ -68,6 +74,7 @@ def test_unknown_keys_are_errors(key):
         Config.from_dict({key: 1})
 
 
+@pytest.mark.unit
 @settings(max_examples=40, deadline=None)
 @given(E=st.floats(min_value=1e3, max_value=1e12), nu=st.floats(min_value=-0.99,
                                                                  max_value=0.49))

@@ -15,6 +15,7 @@ import petsc4py
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
+from helpers import solid
 from scipy.optimize import fsolve
 
 petsc4py.init(sys.argv[:1])
@@ -22,11 +23,11 @@ from petsc4py import PETSc  # noqa: E402
 
 from pnm_petsc.post.anisotropy import axis_diagonal_ratio  # noqa: E402
 from pnm_petsc.solver.lattice import Lattice, grid_view  # noqa: E402
-from pnm_petsc.solver.mechanics import MechanicsProblem  # noqa: E402
 
 A, D, H0, E_STAR, NU, MU_F = 1e-3, 2e-3, 1e-4, 500e3, 0.25, 0.5
 K0 = 2.0 * E_STAR * math.sqrt(A * H0 / 2.0)  # normal stiffness at h0 (223.6 N/m)
 F0 = 4.0 / 3.0 * E_STAR * math.sqrt(A / 2.0) * H0**1.5  # force at h0 (0.0149 N)
+
 
 
 def g_star(nu):
@@ -66,7 +67,7 @@ def problem():
 
     def make(Nx, Ny, contact="mindlin", nu=NU):
         lat = Lattice(Nx, Ny, PETSc.COMM_WORLD)
-        mech = MechanicsProblem(lat, make_cfg(contact, nu))
+        mech = solid(lat, make_cfg(contact, nu))
         made.append((lat, mech))
         return lat, mech
 
@@ -81,7 +82,7 @@ def displacements(lat, mech):
 
 
 def load_pressure(lat, mech, p):
-    mech.set_pressure(lat.pore_values_ghosts(np.asarray(p, dtype=float), box=True))
+    mech.problem.set_pressure(lat.pore_values_ghosts(np.asarray(p, dtype=float), box=True))
 
 
 def linear_lattice(N, p, kn, kt):
@@ -197,7 +198,7 @@ def patch_ratios():
     out = {}
     for contact in ("normal", "mindlin"):
         lat = Lattice(80, 80, PETSc.COMM_WORLD)
-        mech = MechanicsProblem(lat, make_cfg(contact))
+        mech = solid(lat, make_cfg(contact))
         for radius in (5, 10):
             mech.u.set(0.0)
             load_pressure(lat, mech, disk(80, radius, 1e3)[lat.I, lat.J])
@@ -315,7 +316,7 @@ def test_petsc_snes_test_jacobian_with_mindlin(problem, capfd):
               for b in blocks]
     assert len(ratios) >= max(its, 1), out
     assert max(ratios) < 1e-5, out
-    assert np.max(np.abs(mech._shear[2])) > 0.0  # the shear-normal terms were tested
+    assert np.max(np.abs(mech.problem.shear[2])) > 0.0  # the shear-normal terms were tested
 
 
 def test_jacobian_matches_finite_differences_and_is_not_symmetric(problem):
@@ -326,8 +327,8 @@ def test_jacobian_matches_finite_differences_and_is_not_symmetric(problem):
     x0 = rng.uniform(-0.3 * H0, 0.3 * H0, size=n)
     x.setArray(x0)
     mech.force[:, 1:4, 1:4] = rng.uniform(-0.1 * F0, 0.1 * F0, size=(2, 3, 3))
-    mech.snes.computeJacobian(x, mech.J, mech.P)
-    Jd = mech.J.convert("dense").getDenseArray().copy()
+    mech.snes.computeJacobian(x, mech.problem.J, mech.problem.P)
+    Jd = mech.problem.J.convert("dense").getDenseArray().copy()
     fp, fm = x.duplicate(), x.duplicate()
     dx = 1e-6 * H0
     Jfd = np.zeros((n, n))
@@ -352,14 +353,14 @@ def test_jacobian_matches_finite_differences_and_is_not_symmetric(problem):
     # symmetric (the shear-normal terms act on one side only)
     assert np.linalg.norm(Jd - Jd.T) / np.linalg.norm(Jd) > 1e-3
     # the preconditioning matrix is its symmetric part without those terms
-    Pd = mech.P.convert("dense").getDenseArray()
+    Pd = mech.problem.P.convert("dense").getDenseArray()
     np.testing.assert_allclose(Pd, Pd.T, rtol=0, atol=1e-12 * np.abs(Pd).max())
 
 
 def test_normal_contacts_keep_three_entries_a_row(problem):
     _, mech = problem(6, 6, contact="normal")
-    assert mech.J.getInfo()["nz_allocated"] <= 3 * 2 * 49
-    assert mech.P is mech.J
+    assert mech.problem.J.getInfo()["nz_allocated"] <= 3 * 2 * 49
+    assert mech.problem.P is mech.problem.J
 
 
 # ---------------------------------------------------------------------- 6. ranks

@@ -12,8 +12,11 @@ from petsc4py import PETSc
 
 from pnm_petsc.model.config import Config
 from pnm_petsc.solver.assembly import StencilMatrix
+from pnm_petsc.solver.coupler import predicted_change
 from pnm_petsc.solver.lattice import Lattice
-from pnm_petsc.solver.simulation import Simulation, predicted_change
+from pnm_petsc.solver.options import OptionsScope
+from pnm_petsc.solver.simulation import Simulation
+from pnm_petsc.solver.state import HELD_INJ
 
 
 def test_predicted_change_scales_with_the_pressure_change():
@@ -72,10 +75,10 @@ def test_skipped_mechanics_solves(literal_and_extrapolated):
 def test_extrapolated_coupling_stop_stays_within_tolerance(literal_and_extrapolated):
     (sl, sum_l, lit), (se, sum_e, ext) = literal_and_extrapolated
     assert sum_l["steps"] == sum_e["steps"]
-    np.testing.assert_array_equal(sl.kind, se.kind)  # the same pores, in the same steps
-    np.testing.assert_array_equal(np.isfinite(sl.t_invaded), np.isfinite(se.t_invaded))
+    np.testing.assert_array_equal(sl.state.kind, se.state.kind)  # the same pores, in the same steps
+    np.testing.assert_array_equal(np.isfinite(sl.state.t_invaded), np.isfinite(se.state.t_invaded))
     # Radii agree to well within the coupling tolerance (couple_rtol = 1e-6 of rbar) ...
-    assert np.max(np.abs(sl.r - se.r)) <= 1e-7 * sl.cfg.rbar
+    assert np.max(np.abs(sl.radii.r - se.radii.r)) <= 1e-7 * sl.cfg.rbar
     # ... and pressures and times to what such a radius change moves them.
     np.testing.assert_allclose(ext["P_inj"], lit["P_inj"], rtol=1e-6)
     np.testing.assert_allclose(ext["t"], lit["t"], rtol=1e-6)
@@ -83,14 +86,10 @@ def test_extrapolated_coupling_stop_stays_within_tolerance(literal_and_extrapola
 
 
 def test_lagged_preconditioner_gives_the_rebuilt_answer():
-    opts = PETSc.Options()
     _, s_lag, lag = _run(Nx=12, Ny=12, max_steps=60)
-    opts["pressure_pc_lag_budget"] = 0
-    try:
+    with OptionsScope({"pressure_pc_lag_budget": 0}):
         sim, s_new, new = _run(Nx=12, Ny=12, max_steps=60)
-        assert not sim.pressure.pc_lag
-    finally:
-        opts.delValue("pressure_pc_lag_budget")
+    assert not sim.pressure.pc_lag
     np.testing.assert_allclose(lag["P_inj"], new["P_inj"], rtol=1e-8)
     np.testing.assert_allclose(lag["S"], new["S"], rtol=1e-10)
     # The rebuilt one needs fewer CG iterations a solve: lagging really happened.
@@ -101,25 +100,21 @@ def test_loose_solves_while_the_set_settles_give_the_same_answer():
     # With an iterative preconditioner (GAMG here) the solves whose meniscus set is still
     # settling stop at 1e-4 (model note 14); the set they settle on is confirmed on a full
     # solve, so the steps, pores and pressures are those of full solves throughout.
-    opts = PETSc.Options()
-    opts["pressure_pc_type"] = "gamg"
     runs = {}
-    try:
-        for loose in (None, 0.0):
-            if loose is not None:
-                opts["pressure_loose_rtol"] = loose
+    for loose in (None, 0.0):
+        options = {"pressure_pc_type": "gamg"}
+        if loose is not None:
+            options["pressure_loose_rtol"] = loose
+        with OptionsScope(options):
             sim, summary, ser = _run(Nx=24, Ny=24, max_steps=80, fill_tol=0.0)
-            runs[loose] = (sim, summary, ser, sim.pressure.loose_rtol)
-    finally:
-        opts.delValue("pressure_pc_type")
-        opts.delValue("pressure_loose_rtol")
+        runs[loose] = (sim, summary, ser, sim.pressure.loose_rtol)
     (s1, _, a, rtol_a), (s0, _, b, rtol_b) = runs[None], runs[0.0]
     assert rtol_a == 1e-4 and rtol_b == 0.0
-    np.testing.assert_array_equal(s1.kind, s0.kind)
+    np.testing.assert_array_equal(s1.state.kind, s0.state.kind)
     np.testing.assert_array_equal(a["n_invaded"], b["n_invaded"])
     np.testing.assert_allclose(a["P_inj"], b["P_inj"], rtol=1e-8)
     np.testing.assert_allclose(a["t"], b["t"], rtol=1e-8)
-    assert np.max(np.abs(s1.r - s0.r)) <= 1e-7 * s1.cfg.rbar
+    assert np.max(np.abs(s1.radii.r - s0.radii.r)) <= 1e-7 * s1.cfg.rbar
     # and it did something: fewer CG iterations in all
     assert a["ksp_its"].sum() < b["ksp_its"].sum()
 
@@ -155,11 +150,11 @@ def test_fill_tol_window_against_one_pore_a_step(one_pore_and_window):
     # Model note 11: the window lets the pores of a compact front that fill at about the
     # same pace complete together; the run stays close to one pore a step.
     (s1, sum1, one), (sw, sumw, win) = one_pore_and_window
-    assert sum1["steps"] == np.count_nonzero(np.isfinite(s1.t_invaded)) - 4  # one a step
+    assert sum1["steps"] == np.count_nonzero(np.isfinite(s1.state.t_invaded)) - 4  # one a step
     assert sumw["steps"] < 0.8 * sum1["steps"]
     assert np.max(np.diff(win["n_invaded"])) > 1
     assert np.max(win["volume_error"]) < 1e-12
-    a, b = np.isfinite(s1.t_invaded), np.isfinite(sw.t_invaded)
+    a, b = np.isfinite(s1.state.t_invaded), np.isfinite(sw.state.t_invaded)
     assert np.count_nonzero(a & b) / np.count_nonzero(a | b) >= 0.9
     assert sumw["S_p"] == pytest.approx(sum1["S_p"], abs=0.03)
     assert sumw["P_avg"] == pytest.approx(sum1["P_avg"], rel=0.03)
@@ -176,27 +171,26 @@ def test_fill_tol_window_closes_to_one_pore_a_step(one_pore_and_window):
     np.testing.assert_allclose(tiny["P_inj"], one["P_inj"], rtol=1e-8)
 
 
-def _flow_everywhere(pr):
-    """The injected flow summed over every throat of the rank (what _flow restricts)."""
-    from pnm_petsc.solver.pressure import HELD_INJ
-
-    cond = pr.plain | pr.outlet | (pr.meniscus & pr.active)
-    m = cond & (pr.kc == HELD_INJ) & (pr.kn != HELD_INJ)
-    g = np.where(m, pr.g, 0.0)
-    phi_n = np.where(pr.lat.has_nb, Lattice.neighbours(pr.phi_f), 0.0)
-    psi_n = np.where(pr.lat.has_nb, Lattice.neighbours(pr.psi_f), 0.0)
-    q1 = np.sum(g * (1.0 - phi_n))
-    qpsi = np.sum(g * (-psi_n)) - np.sum(np.where(m & pr.meniscus, pr.g * pr.Pc, 0.0))
-    return pr.lat.mpi.allreduce(np.array([q1, qpsi]))
-
-
 @pytest.mark.parametrize("mu_in", [28e-3, 0.0])
-def test_injected_flow_on_the_held_pores_only(mu_in):
-    # With mu_in = 0 every invaded pore is held at P_inj, not only the inlet.
-    sim = Simulation(Config(Nx=14, Ny=14, mu_in=mu_in, snapshot_pv=0.0, max_steps=25),
-                     PETSc.COMM_WORLD)
-    for _ in range(25):
+def test_injected_flow_is_what_leaves_the_held_pores(mu_in):
+    # MODEL.md section 5: Q = P_inj Q1 + Qpsi is the flow out of the pores held at P_inj
+    # (with mu_in = 0 every invaded pore, not only the inlet). The solver evaluates it on
+    # those pores' throats only; the reference sums MODEL.md's flux laws pore by pore
+    # (tests/helpers.net_fluxes) over the solved pressures, and both carry q.
+    from helpers import net_fluxes
+
+    sim = Simulation(Config(Nx=14, Ny=14, mu_in=mu_in, snapshot_pv=0.0), PETSc.COMM_WORLD)
+    q, st, pr = sim.cfg.q, sim.state, sim.pressure
+    for step in range(25):
         sim.advance()
-        np.testing.assert_allclose(sim.pressure._flow(), _flow_everywhere(sim.pressure),
-                                   rtol=1e-13)
+        if step % 5:
+            continue
+        pr.set_radii(sim.radii.vec)
+        res = pr.solve(st.P_inj, st.percolated)
+        Q1, Qpsi = pr.problem.flow(pr.phi_f, pr.psi_f)
+        net = net_fluxes(sim.cfg, res.p, st.s, st.invaded, st.trapped, sim.radii.r)
+        held = st.kind == HELD_INJ
+        assert held.sum() == (4 if mu_in > 0 else st.invaded.sum())
+        assert res.P_inj * Q1 + Qpsi == pytest.approx(q, rel=1e-9)
+        assert net[held].sum() == pytest.approx(q, rel=1e-8)
     sim.destroy()

@@ -16,12 +16,12 @@ def test_order_equals_classic_invasion_percolation(trapping):
     sim = Simulation(cfg, PETSc.COMM_WORLD)
     sim.run()
     assert sim.percolated
-    t = sim.t_invaded.copy()
-    t[sim.inlet] = np.inf
+    t = sim.state.t_invaded.copy()
+    t[sim.state.inlet] = np.inf
     done = np.isfinite(t)
     idx = np.argsort(t[done], kind="stable")
     got = [tuple(int(v) for v in ij) for ij in np.argwhere(done)[idx]]
-    ref = invasion_percolation(sim.r, cfg.Nx, cfg.Ny, trapping=trapping)
+    ref = invasion_percolation(sim.radii.r, cfg.Nx, cfg.Ny, trapping=trapping)
     assert len(got) > 10
     assert got == ref
     # One pore per step: the invasion is a sequence of single Haines events.

@@ -12,6 +12,8 @@ import re
 
 import pytest
 
+pytestmark = pytest.mark.unit
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = os.path.join(ROOT, "pnm_petsc")
 LAYERS = ("model", "post", "solver", "running", "verify")

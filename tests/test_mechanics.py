@@ -1,4 +1,5 @@
-"""Tests for MechanicsProblem (block-spring solid, MODEL.md section 6) against hand solutions.
+"""The block-spring solid (MODEL.md section 6, SolidProblem and SolidSolver) against hand
+solutions.
 
 Rows and columns of the square lattice decouple (central springs along the axes only), so a
 loaded row is a 1-D chain of Hertz springs whose equilibrium can be solved by hand or with
@@ -13,7 +14,7 @@ import types
 import numpy as np
 import petsc4py
 import pytest
-from helpers import floating_row_force
+from helpers import floating_row_force, solid
 from scipy.optimize import brentq, fsolve
 
 petsc4py.init(sys.argv[:1])  # harmless if already initialised
@@ -21,7 +22,6 @@ from petsc4py import PETSc  # noqa: E402
 
 from pnm_petsc.model.errors import ConvergenceError, PhysicsError  # noqa: E402
 from pnm_petsc.solver.lattice import Lattice, grid_view  # noqa: E402
-from pnm_petsc.solver.mechanics import MechanicsProblem  # noqa: E402
 
 A = 1e-3  # particle radius (m)
 D = 2e-3  # cell depth (m)
@@ -30,6 +30,7 @@ E_STAR = 500e3  # effective modulus (Pa)
 C_HERTZ = 4.0 / 3.0 * E_STAR * math.sqrt(A / 2.0)  # F = C h^1.5
 K0 = 2.0 * E_STAR * math.sqrt(A * H0 / 2.0)  # stiffness at h0: 223.6 N/m
 F0 = C_HERTZ * H0**1.5  # force at h0: 0.0149 N
+
 
 
 def hertz(h):
@@ -53,7 +54,7 @@ def problem():
 
     def make(Nx, Ny):
         lat = Lattice(Nx, Ny, PETSc.COMM_WORLD)
-        mech = MechanicsProblem(lat, make_cfg())
+        mech = solid(lat, make_cfg())
         made.append((lat, mech))
         return lat, mech
 
@@ -138,7 +139,7 @@ def test_symmetric_load_gives_symmetric_displacements(problem):
     p_pore = 2e3
     p = np.zeros((lat.nx, lat.ny))
     p[3:5, 3:5] = p_pore
-    mech.set_pressure(lat.pore_values_ghosts(p, box=True))
+    mech.problem.set_pressure(lat.pore_values_ghosts(p, box=True))
     mech.solve()
     ux, uy = displacements(lat, mech)
     umax = np.max(np.hypot(ux, uy))
@@ -188,7 +189,7 @@ def test_petsc_snes_test_jacobian(problem, capfd):
         p = np.zeros((lat.nx, lat.ny))
         p[2:4, 2:4] = 1e3
         p[1, 4] = 500.0
-        mech.set_pressure(lat.pore_values_ghosts(p, box=True))
+        mech.problem.set_pressure(lat.pore_values_ghosts(p, box=True))
         its = mech.solve()
     finally:
         opts.delValue("mech_snes_test_jacobian")
@@ -212,8 +213,8 @@ def test_jacobian_matches_finite_differences(problem):
     x.setArray(x0)
     mech.force[:, 1:4, 1:4] = rng.uniform(-0.1 * F0, 0.1 * F0, size=(2, 3, 3))
 
-    mech.snes.computeJacobian(x, mech.J)
-    Jd = mech.J.convert("dense").getDenseArray().copy()
+    mech.snes.computeJacobian(x, mech.problem.J)
+    Jd = mech.problem.J.convert("dense").getDenseArray().copy()
     assert Jd.shape == (n, n)
 
     fp, fm = x.duplicate(), x.duplicate()
@@ -317,9 +318,9 @@ def test_energy_gradient_is_the_residual(problem):
     x = mech.u.duplicate()
     U = grid_view(x.getArray(), 2, lat.nnx, lat.nny)
     U[...] = rng.uniform(-1.5 * H0, 1.5 * H0, U.shape)  # opens some contacts, squeezes others
-    h = mech.springs(x)
+    h = mech.problem.springs(x)
     assert np.nanmin(h) < 0.0 < np.nanmax(h)
-    mech.force[...] = np.where(mech.fixed, 0.0, rng.uniform(-F0, F0, mech.force.shape))
+    mech.force[...] = np.where(mech.problem.fixed, 0.0, rng.uniform(-F0, F0, mech.force.shape))
     g = x.duplicate()
     mech.snes.computeFunction(x, g)
     grad = g.getArray().copy()
@@ -331,7 +332,7 @@ def test_energy_gradient_is_the_residual(problem):
             xp = x0.copy()
             xp[c] += sign * dx
             x.setArray(xp)
-            fd[c] += sign * mech._energy(None, x) / (2 * dx)
+            fd[c] += sign * mech.problem.energy(x) / (2 * dx)
     x.destroy()
     g.destroy()
     assert np.max(np.abs(fd - grad)) <= 1e-6 * F0
@@ -339,8 +340,8 @@ def test_energy_gradient_is_the_residual(problem):
 
 def test_energy_line_search_solves_where_backtracking_on_the_force_stalls(problem):
     lat, mech = problem(8, 4)
-    plain = MechanicsProblem(lat, make_cfg())
-    plain.ENERGY_ATOL = np.inf  # no energy retry: backtracking on |F|, then cp
+    plain = solid(lat, make_cfg())
+    plain.energy_atol = np.inf  # no energy retry: backtracking on |F|, then cp
     try:
         plain.force[...] = floating_row_force(lat, F0, 23)
         if lat.mpi.size == 1:  # the stall is a serial run's path
@@ -377,7 +378,7 @@ def test_outward_push_opens_and_widens_throats_of_loaded_pore(problem):
     f = 3.0 * F0  # each corner node of the pore is pushed out by f along x and y
     p = np.zeros((lat.nx, lat.ny))
     p[1, 1] = f / (A * D)
-    mech.set_pressure(lat.pore_values_ghosts(p, box=True))
+    mech.problem.set_pressure(lat.pore_values_ghosts(p, box=True))
     np.testing.assert_allclose(mech.force[:, 1, 1], [-f, -f], rtol=1e-14)
     np.testing.assert_allclose(mech.force[:, 2, 2], [f, f], rtol=1e-14)
     mech.solve()

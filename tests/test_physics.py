@@ -25,6 +25,8 @@ from pnm_petsc.model.physics import (
     uniform_from_index,
 )
 
+pytestmark = pytest.mark.unit
+
 A = 1e-3  # particle radius (m)
 H0 = A / 10.0  # initial contraction (m)
 E_STAR = 500e3  # effective modulus (Pa)

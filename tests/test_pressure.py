@@ -12,8 +12,8 @@ from pnm_petsc.model.physics import (
     entry_pressure,
     meniscus_flux,
 )
-from pnm_petsc.solver.pressure import FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED
 from pnm_petsc.solver.simulation import Simulation
+from pnm_petsc.solver.state import FREE_INVADED, HELD_INJ, HELD_ZERO, TRAPPED
 
 
 def make_sim(**kw):
@@ -23,8 +23,8 @@ def make_sim(**kw):
 
 
 def solve(sim, P_guess=0.0):
-    sim.pressure.set_state(sim.kind, sim.s, sim.p_trapped)
-    sim.pressure.set_radii(sim.r_vec)
+    sim.pressure.set_state(sim.state.kind, sim.state.s, sim.state.p_trapped)
+    sim.pressure.set_radii(sim.radii.vec)
     return sim.pressure.solve(P_guess, sim.percolated)
 
 
@@ -55,7 +55,8 @@ def fill_fluxes(cfg, p, s, invaded, trapped, r_nodes):
 def assert_fill_fluxes(sim, res):
     """The solver's fill fluxes are the flux law's, and with the outflow they carry q."""
     cfg = sim.cfg
-    want = fill_fluxes(cfg, res.p, sim.s, sim.invaded, sim.kind == TRAPPED, sim.r)
+    want = fill_fluxes(cfg, res.p, sim.state.s, sim.state.invaded, sim.state.trapped,
+                     sim.radii.r)
     # Menisci inside the activity band (|drive| < 1e-9 Pc) count as stuck in the solver.
     np.testing.assert_allclose(res.fill_flux, want, rtol=0, atol=1e-8 * cfg.q)
     assert np.all(res.fill_flux >= 0.0)
@@ -76,10 +77,11 @@ def test_mass_conservation_and_rate(kw):
         sim.advance()
     res = solve(sim, sim.P_inj)
     cfg = sim.cfg
-    net = net_fluxes(cfg, res.p, sim.s, sim.invaded, sim.kind == TRAPPED, sim.r)
-    free = (sim.kind == 0) | (sim.kind == FREE_INVADED)
+    net = net_fluxes(cfg, res.p, sim.state.s, sim.state.invaded, sim.state.trapped,
+                     sim.radii.r)
+    free = (sim.state.kind == 0) | (sim.state.kind == FREE_INVADED)
     assert np.max(np.abs(net[free])) <= 1e-8 * cfg.q
-    held = sim.kind == HELD_INJ
+    held = sim.state.kind == HELD_INJ
     if cfg.mu_in > 0:
         # Flow out of the inlet equals the injection rate.
         assert abs(net[held].sum() - cfg.q) <= 1e-8 * cfg.q
@@ -92,10 +94,10 @@ def strip_sim(sigma):
     """A network whose only conducting throats run east from the inlet to the outlet."""
     sim = make_sim(Nx=10, Ny=10, lam=0.0, sigma=sigma, mu_in=1e-3, mu_def=1e-3, q=1e-8)
     rbar = sim.cfg.rbar
-    r = np.full_like(sim.r, 1e-3 * rbar)
+    r = np.full_like(sim.radii.r, 1e-3 * rbar)
     j0 = sim.cfg.Ny // 2
     r[1, sim.cfg.Nx // 2 + 1 :, j0] = rbar  # y-edges east of pore (Nx/2, j0)
-    sim.set_radii(r)
+    sim.radii.set(r)
     return sim, j0
 
 
@@ -120,7 +122,7 @@ def test_sealed_cluster_pumps_to_weakest_entry_pressure():
     for i in range(3, 5):
         for j in range(3, 5):
             for d in range(4):
-                radii.append(throat_radius(sim.r, i, j, d))
+                radii.append(throat_radius(sim.radii.r, i, j, d))
     # The 8 throats out of the 2 x 2 inlet are the 8 not shared inside it.
     radii = sorted(radii)
     outward = [r for r in radii if radii.count(r) == 1]
@@ -135,11 +137,11 @@ def _enclose(sim):
     I, J = np.meshgrid(np.arange(10), np.arange(10), indexing="ij")
     ring = (np.maximum(abs(I - 4.5), abs(J - 4.5)) == 2.5)
     bridge = (I == 6) & (J == 4)
-    inside = (np.maximum(abs(I - 4.5), abs(J - 4.5)) < 2.5) & ~bridge & (sim.kind != HELD_INJ)
-    sim.kind[ring | bridge] = FREE_INVADED
-    sim.s[ring | bridge] = 1.0
-    sim.p[...] = 123.0
-    sim.update_trapping()
+    inside = (np.maximum(abs(I - 4.5), abs(J - 4.5)) < 2.5) & ~bridge & (sim.state.kind != HELD_INJ)
+    sim.state.kind[ring | bridge] = FREE_INVADED
+    sim.state.s[ring | bridge] = 1.0
+    sim.state.p[...] = 123.0
+    sim.state.update_trapping()
     return inside
 
 
@@ -147,21 +149,22 @@ def test_enclosed_region_is_trapped_and_solve_stays_nonsingular():
     sim = make_sim(Nx=10, Ny=10)
     inside = _enclose(sim)
     assert inside.sum() == 11
-    np.testing.assert_array_equal(sim.kind == TRAPPED, inside)
+    np.testing.assert_array_equal(sim.state.kind == TRAPPED, inside)
     res = solve(sim)
     assert np.all(res.p[inside] == 123.0)
     assert np.all(np.isfinite(res.p))
     assert np.all(res.fill_flux[inside] == 0.0)
     assert_fill_fluxes(sim, res)
-    net = net_fluxes(sim.cfg, res.p, sim.s, sim.invaded, sim.kind == TRAPPED, sim.r)
-    free = (sim.kind == 0) | (sim.kind == FREE_INVADED)
+    net = net_fluxes(sim.cfg, res.p, sim.state.s, sim.state.invaded, sim.state.trapped,
+                     sim.radii.r)
+    free = (sim.state.kind == 0) | (sim.state.kind == FREE_INVADED)
     assert np.max(np.abs(net[free])) <= 1e-8 * sim.cfg.q
 
 
 def test_trapping_off_holds_enclosed_region_at_zero():
     sim = make_sim(Nx=10, Ny=10, trapping=False)
     inside = _enclose(sim)
-    np.testing.assert_array_equal(sim.kind == HELD_ZERO, inside)
+    np.testing.assert_array_equal(sim.state.kind == HELD_ZERO, inside)
     res = solve(sim)
     assert np.all(res.p[inside] == 0.0)
     assert_fill_fluxes(sim, res)
@@ -172,11 +175,11 @@ def test_trapping_off_holds_enclosed_region_at_zero():
 def test_throat_radii_used_by_the_solver_are_the_network_radii():
     sim = make_sim(Nx=6, Ny=6, lam=0.5)
     solve(sim)
-    r = sim.pressure.r
+    r = sim.pressure.problem.r
     for i in range(6):
         for j in range(6):
             for d in range(4):
-                assert r[d, i, j] == throat_radius(sim.r, i, j, d)
+                assert r[d, i, j] == throat_radius(sim.radii.r, i, j, d)
 
 
 def test_no_path_and_no_meniscus_that_can_move_stops_with_a_message():
@@ -184,50 +187,6 @@ def test_no_path_and_no_meniscus_that_can_move_stops_with_a_message():
 
     sim = make_sim(Nx=8, Ny=8)
     # Every pore but the inlet holds trapped fluid: nothing can flow, nothing can move.
-    sim.kind[sim.kind != HELD_INJ] = TRAPPED
+    sim.state.kind[sim.state.kind != HELD_INJ] = TRAPPED
     with pytest.raises(PhysicsError, match="sealed and no meniscus can move"):
         solve(sim)
-
-
-def test_set_update_flips_blocks_while_violations_fall_then_one_at_a_time():
-    # Block principal pivoting (Judice and Pires): all violated menisci flip together while
-    # the count of violations falls below the fewest seen, or for SET_BLOCK_TRIES updates
-    # that do not; then the one of lowest throat number alone, until the count falls again.
-    from types import SimpleNamespace
-
-    from mpi4py import MPI
-
-    from pnm_petsc.solver import pressure as pm
-
-    n = 8
-    pr = SimpleNamespace(Pc=np.ones(n), meniscus=np.ones(n, bool), active=np.zeros(n, bool),
-                         _throat_id=np.arange(n, dtype=np.int64)[::-1].copy(),
-                         lat=SimpleNamespace(mpi=MPI.COMM_SELF), _last_flip=None,
-                         _fewest=np.inf, _tries=pm.SET_BLOCK_TRIES, noise_stops=0,
-                         single_flips=0)
-
-    def update(want):
-        """Drives asking for ``want`` (a bool per meniscus); returns the flips made."""
-        before = pr.active.copy()
-        dp = np.where(want, 2.0, 0.0)  # drive dp - Pc = +1 or -1
-        violated = pm.PressureProblem._update_set(pr, dp)
-        assert violated == np.count_nonzero(want != before)
-        return np.flatnonzero(pr.active != before)
-
-    def want(*on):
-        w = np.zeros(n, bool)
-        w[list(on)] = True
-        return w
-
-    assert list(update(want(0, 1, 2, 3))) == [0, 1, 2, 3]  # 4 violated, fewer than ever
-    assert pr._fewest == 4 and pr._tries == pm.SET_BLOCK_TRIES
-    # no fewer than 4 violated: blocks all the same, for SET_BLOCK_TRIES updates
-    assert list(update(want(4, 5))) == [0, 1, 2, 3, 4, 5]  # 6 violated
-    assert list(update(want(0, 1, 2, 3, 4, 5))) == [0, 1, 2, 3]  # 4
-    assert list(update(want(4, 5))) == [0, 1, 2, 3]  # 4
-    assert pr._tries == pm.SET_BLOCK_TRIES - 3 == 0 and pr.single_flips == 0
-    # out of tries, still 4: only the lowest throat number of the violated (index 3)
-    assert list(update(want(0, 1, 2, 3, 4, 5))) == [3] and pr.single_flips == 1
-    # 1 violated, fewer than ever: blocks again, with fresh tries
-    assert list(update(want(3, 4, 5, 7))) == [7]
-    assert pr._fewest == 1 and pr._tries == pm.SET_BLOCK_TRIES and pr.single_flips == 1

@@ -276,26 +276,3 @@ def test_the_resume_line_names_the_launcher_the_run_ran_under():
     slurm = resume_command("A.h5", 4, {"SLURM_JOB_ID": "17"})
     assert slurm.startswith("srun -n 4 python -m pnm_petsc --restart A.h5")
     assert "slurm-run.sh" in slurm and "mpiexec" not in slurm
-
-
-def test_a_restart_just_before_a_snap_continues_exactly(tmp_path, monkeypatch):
-    # The relaxation past the end of a path of equilibria (README model note 15) needs
-    # nothing but the state of its step: checkpointed before test_coupling's snap (16 x 16,
-    # E* = 15 kPa, seed 3: at step 17 of 18; checkpoints fall on multiples of 10 steps) and
-    # restarted, the run ends as the uninterrupted one, its count of snaps included.
-    args = ["run", "runs/cases/A.toml", "--set", "Nx=16", "--set", "Ny=16", "--set", "lam=0.3",
-            "--set", "seed=3", "--set", "E_star=15e3", "--set", "couple_anderson=10",
-            "--set", "snapshot_pv=0", "--progress", "0"]
-    ref, out = tmp_path / "ref.h5", tmp_path / "run.h5"
-    run_cli([*args, "--out", str(ref)])
-    monkeypatch.setenv("PNM_PETSC_SIGNAL_AT_STEP", "10")
-    proc = run_cli([*args, "--out", str(out)], check=False)
-    assert proc.returncode == 4, proc.stderr
-    with h5py.File(out, "r") as f:
-        assert int(f["checkpoint"].attrs["step"]) == 10
-        assert f["checkpoint"].attrs["couple_snapped"] == 0
-    monkeypatch.delenv("PNM_PETSC_SIGNAL_AT_STEP")
-    run_cli(["--restart", str(out), "--progress", "0"])
-    _compare(out, ref, rtol=1e-10, skip=SKIP_SERIES)
-    with h5py.File(out, "r") as f:
-        assert f["summary"].attrs["couple_snapped"] == 1

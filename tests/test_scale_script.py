@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import h5py
+import inject
 import numpy as np
 import pytest
 from conftest import MPI_ENV, ROOT, run_cli
@@ -14,12 +15,20 @@ from conftest import MPI_ENV, ROOT, run_cli
 SCRIPT = os.path.join(ROOT, "runs", "scale", "run.sh")
 
 
-def _script(out, **env):
+def _script(out, signal_at=None):
     mpiexec = shutil.which("mpiexec")
     if mpiexec is None:
         pytest.skip("mpiexec not found")
-    full = dict(os.environ, **MPI_ENV, SIDE="32", FB="1", OUT=str(out), PY=sys.executable,
-                MPIEXEC=mpiexec, **env)
+    py = sys.executable
+    if signal_at is not None:
+        # the script's Python, through the fault launcher (tests/inject.py)
+        py = str(out / "python-signalled")
+        with open(py, "w") as f:
+            f.write("#!/bin/sh\nexec " + " ".join(inject.command(signal_at=signal_at)) +
+                    ' "$@"\n')
+        os.chmod(py, 0o755)
+    full = dict(os.environ, **MPI_ENV, SIDE="32", FB="1", OUT=str(out), PY=py,
+                MPIEXEC=mpiexec)
     full["PYTHONPATH"] = ROOT + os.pathsep + full.get("PYTHONPATH", "")
     return subprocess.run(["bash", SCRIPT, "1"], capture_output=True, text=True, env=full,
                           timeout=300)
@@ -27,7 +36,7 @@ def _script(out, **env):
 
 def test_a_run_in_parts_ends_as_one_run_and_is_then_only_summarised(tmp_path):
     path = tmp_path / "A32-fb1.h5"
-    first = _script(tmp_path, PNM_PETSC_SIGNAL_AT_STEP="10")  # as if killed after step 10
+    first = _script(tmp_path, signal_at=10)  # as if killed after step 10
     assert first.returncode == 4, first.stdout + first.stderr
     assert "the same command continues the run" in first.stdout
     with h5py.File(path, "r") as f:

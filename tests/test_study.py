@@ -94,14 +94,12 @@ def test_resume_skips_complete_runs_and_continues_checkpointed_ones(tmp_path):
     st = load_study(study)
     run = st.runs[3]
     os.remove(files[run.run_id])
-    # (PNM_PETSC_SIGNAL_AT_STEP: as if SIGUSR1 came after step 12, whatever the speed.)
-    env = dict(os.environ, **MPI_ENV, PYTHONPATH=ROOT, PNM_PETSC_SIGNAL_AT_STEP="12")
-    cmd = [sys.executable, "-m", "pnm_petsc", "run", "runs/cases/small.toml", "--set",
-           "Nx=10", "--set", "Ny=10", "--set", "snapshot_pv=0", "--set", "E_star=5e6",
-           "--set", f"seed={run.seed}", "--set", f"name={run.run_id}", "--set", "fill_tol=0",
-           "--progress", "0",
-           "--out", files[run.run_id]]
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    # (tests/inject.py: as if SIGUSR1 came after step 12, whatever the speed.)
+    proc = run_cli(["run", "runs/cases/small.toml", "--set", "Nx=10", "--set", "Ny=10",
+                    "--set", "snapshot_pv=0", "--set", "E_star=5e6", "--set",
+                    f"seed={run.seed}", "--set", f"name={run.run_id}", "--set", "fill_tol=0",
+                    "--progress", "0", "--out", files[run.run_id]], check=False, timeout=60,
+                   signal_at=12)
     assert proc.returncode == 4, proc.stderr
     assert "SIGUSR1 received: checkpoint written at step 20" in proc.stderr
     proc = run_cli(["study", study, "--out", out], np=2)
@@ -137,11 +135,9 @@ def test_only_runs_one_run_for_job_arrays(tmp_path):
 @pytest.mark.mpi
 def test_a_crash_in_a_one_rank_group_is_recorded_and_the_others_go_on(tmp_path):
     out = str(tmp_path / "c")
-    os.environ["PNM_PETSC_FAULT"] = "0:3:p001_r00"  # an unexpected error in one run
-    try:
-        proc = run_cli(["study", _study(tmp_path), "--out", out], np=2, check=False)
-    finally:
-        del os.environ["PNM_PETSC_FAULT"]
+    # an unexpected error in one run (tests/inject.py)
+    proc = run_cli(["study", _study(tmp_path), "--out", out], np=2, check=False,
+                   fault="0:3:p001_r00")
     assert proc.returncode == 3, proc.stderr
     status = {r["run_id"]: (r["status"], r["error"]) for r in _index(out)}
     assert status["p001_r00"][0] == "failed"

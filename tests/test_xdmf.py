@@ -295,8 +295,8 @@ def test_pnm_petsc_xdmf_subcommand(run, tmp_path):
     target = tmp_path / "sub.h5"
     shutil.copy(run, target)
     proc = _cli(["pnm_petsc", "xdmf", str(target), "-o", str(tmp_path / "o.xdmf")], tmp_path)
-    if "invalid choice: 'xdmf'" in proc.stderr:
-        pytest.skip("'python -m pnm_petsc xdmf' is not wired into cli.py yet")
+    # cli.TOOLS wires the subcommand: an argparse rejection is a regression, not a skip
+    assert "invalid choice: 'xdmf'" not in proc.stderr, proc.stderr
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "o.xdmf").is_file() and (tmp_path / "o-mesh.hdf5").is_file()
     proc = _cli(["pnm_petsc", "xdmf", str(tmp_path / "missing.h5")], tmp_path)

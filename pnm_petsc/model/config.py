@@ -2,6 +2,11 @@
 
 Pure Python (stdlib and numpy only) so that option parsing and error reporting never need
 MPI or PETSc, and every rank can build the same `Config` from the same inputs.
+
+Every key is declared once, as a field of `Config` made by `_key`: its default or the rule
+that derives it, its kind and range, the default as ``--help`` shows it, its meaning, its
+group and whether a restart may change it. The checks (`_check`, `_validate`), the help
+text (`describe_fields`), `FIELDS`, `GROUPS` and `RESTART_KEYS` all read that one table.
 """
 
 from __future__ import annotations
@@ -9,9 +14,10 @@ from __future__ import annotations
 import difflib
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,11 +28,10 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
-__all__ = ["CASES_DIR", "CONTACT_LAWS", "DT_MAX_UNCAPPED", "FIELDS", "MINDLIN_NU", "Config",
-           "ConfigError", "case_names", "describe_fields", "find_case", "load_case",
-           "parse_override", "resolve"]
+__all__ = ["CASES_DIR", "CONTACT_LAWS", "DT_MAX_UNCAPPED", "FIELDS", "GROUPS", "MINDLIN_NU",
+           "RESTART_KEYS", "Config", "ConfigError", "case_names", "describe_fields",
+           "find_case", "load_case", "parse_override", "resolve", "toml_value"]
 
-_STR_FIELDS = ("stop", "name", "snapshot_precision", "contact")
 #: The shipped presets (``runs/cases`` in a checkout links here, so they install with the
 #: package and ``Config.from_case("A")`` works from any directory).
 CASES_DIR = Path(__file__).resolve().parent / "cases"
@@ -61,77 +66,11 @@ def _is_none(v) -> bool:
     return v is None or (isinstance(v, str) and v.strip().lower() == "none")
 
 
-
-
 _INF = math.inf
 #: The step window (``fill_tol``), the default for invaders at least as viscous as the
 #: defender: pores whose fill time is within (1 + FILL_TOL_STABLE) of the step's first share
 #: the step (model note 11; verification check 7 judged it on 128 x 128).
 FILL_TOL_STABLE = 2.0
-# key: (kind, lower, upper, interval, default shown by --help, meaning)
-_SPEC = {
-    "Nx": ("even", 4, 100_000, "[]", "80", "pores along x"),
-    "Ny": ("even", 4, 100_000, "[]", "80", "pores along y"),
-    "a": ("real", 0, _INF, "()", "1e-3", "particle radius (m)"),
-    "D": ("real", 0, _INF, "()", "2a", "cell depth (m)"),
-    "rbar": ("real", 0, _INF, "()", "a/2", "mean throat radius (m), (1+lam) rbar < a"),
-    "h0": ("real", 0, _INF, "()", "a/10", "initial contact contraction (m), < 2a"),
-    "lam": ("real", 0, 1, "[)", "0.3", "throat-radius disorder"),
-    "seed": ("int", 0, 2**63, "[)", "0", "disorder realization (HDF5 int64)"),
-    "contact": ("contact", 0, 0, "", "normal",
-                "contact law: normal (Hertz only) or mindlin (+ tangential springs)"),
-    "E_star": ("real", 0, _INF, "()", "500e3", "contact modulus E* (Pa), not with E"),
-    "E": ("real", 0, _INF, "()", "none", "Young's modulus (Pa), with nu"),
-    "nu": ("real", -1, 0.5, "()", "none",
-           "Poisson's ratio: E* = E / (2 (1 - nu^2)); mindlin: K_t/K_n, default 0.25"),
-    "mu_f": ("real", 0, _INF, "()", "0.5", "mindlin: grain friction, |T| <= mu_f F_n"),
-    "mu_in": ("real", 0, _INF, "[)", "28e-3", "invading viscosity (Pa s), 0: inviscid"),
-    "mu_def": ("real", 0, _INF, "()", "1e-3", "defending viscosity (Pa s)"),
-    "q": ("real", 0, _INF, "()", "1e-6", "injection rate (m^3/s)"),
-    "sigma": ("real", 0, _INF, "[)", "45e-3", "interfacial tension (N/m)"),
-    "theta": ("real", 0, math.pi / 2, "[)", "0", "contact angle (rad), drainage only"),
-    "mechanics": ("bool", 0, 0, "", "true", "solve the solid (two-way coupling)"),
-    "trapping": ("bool", 0, 0, "", "true", "trap enclosed defending fluid"),
-    "fill_batch": ("int", 1, _INF, "[]", "1", "pores that fill per step"),
-    "fill_tol": ("real", 0, 1e3, "[]", "2 if mu_in >= mu_def, else 0 (one pore a step)",
-                 "pores filling within (1 + fill_tol) x the first fill time share a step"),
-    "dt_max": ("real", 0, _INF, "()", "10 Vp/q", "time-step cap (s)"),
-    "stop": ("stop", 0, 0, "", "percolation", "when to stop, X > 0"),
-    "couple_rtol": ("real", 0, 1, "()", "1e-6", "coupling tolerance on max |dr| / rbar"),
-    "couple_max_it": ("int", 1, _INF, "[]", "100", "coupling iterations per step"),
-    "couple_extrapolate": ("bool", 0, 0, "", "true",
-                           "skip a mechanics solve whose predicted |dr| is converged"),
-    "couple_anderson": ("int", 0, 50, "[]", "0",
-                        "Anderson depth of the coupling loop (soft solids), 0: plain loop"),
-    "couple_relax": ("bool", 0, 0, "", "true",
-                     "halve the loop's step while it still oscillates (soft solids)"),
-    "couple_newton": ("bool", 0, 0, "", "true",
-                      "coupled Newton where the loop does not converge (soft solids)"),
-    "haines_drop": ("real", 0, 1, "()", "0.05", "relative P_inj fall counted as Haines jump"),
-    "k_stab": ("real", 0, _INF, "()", "1e-6 K(h0)", "Jacobian stabilisation stiffness (N/m)"),
-    "snapshot_pv": ("real", 0, _INF, "[)", "0.05", "PV between snapshots, 0: none"),
-    "snapshot_precision": ("precision", 0, 0, "", "float32",
-                           "dtype of the snapshot fields s p u r_x r_y"),
-    "max_steps": ("int", 0, _INF, "[]", "0", "safety cap on steps, 0: none"),
-    "checkpoint_every_s": ("real", 0, _INF, "[)", "600",
-                           "wall seconds between checkpoints, 0: on SIGTERM/SIGUSR1 only"),
-    "name": ("name", 0, 0, "", "run", "run name"),
-}
-_NULLABLE = ("D", "rbar", "h0", "E_star", "E", "nu", "dt_max", "k_stab", "fill_tol")
-# defaults that follow from fields earlier in FIELDS order (E_star is resolved with E, nu)
-_DEFAULTS = {
-    "D": lambda r: 2.0 * r["a"],
-    "rbar": lambda r: r["a"] / 2.0,
-    "h0": lambda r: r["a"] / 10.0,
-    "dt_max": lambda r: 10.0 * pore_volume(r["a"], r["D"]) / r["q"],
-    "k_stab": lambda r: 1e-6 * float(hertz_force_stiffness(r["h0"], r["E_star"], r["a"])[1]),
-    # The window is as accurate as one pore a step on stable fronts only (verification
-    # check 7, model note 11): a less viscous invader fingers, and its fingers are chaotic;
-    # an inviscid one is the invasion-percolation limit, one pore a step by definition.
-    "fill_tol": lambda r: FILL_TOL_STABLE if r["mu_in"] >= r["mu_def"] > 0 else 0.0,
-}
-#: Keys whose resolved default may be 0.
-_ZERO_DEFAULT_OK = ("fill_tol",)
 #: A ``dt_max`` (s) that never binds, for runs with ``fill_batch`` > 1: the default (the
 #: time to inject 10 pore volumes, MODEL.md section 8) holds a step to about 10 pores.
 DT_MAX_UNCAPPED = 1e6
@@ -139,24 +78,112 @@ DT_MAX_UNCAPPED = 1e6
 #: ``nu`` is not given (K_t / K_n = 2 (1 - nu) / (2 - nu) = 6/7).
 CONTACT_LAWS = ("normal", "mindlin")
 MINDLIN_NU = 0.25
+_PRECISIONS = ("float32", "float64")
 _STOP_FORM = "'percolation', 'pv:X' or 'time:X' with X > 0 (pore volumes or seconds)"
+
+# ------------------------------------------------------------------ the table of keys
+#: Kinds of number; a number's range is (lower, upper, interval), the interval one of
+#: "[]", "[)", "()", "(]" saying whether each bound is allowed.
+_NUMBER_KINDS = ("real", "int", "even")
+#: The other kinds: the rule error messages state, and the short form --help shows.
+_TEXT_KINDS = {
+    "bool": ("true or false", "true|false"),
+    "stop": (_STOP_FORM, "percolation|pv:X|time:X"),
+    "name": ("a non-empty string without path separators", "string"),
+    "precision": (" or ".join(map(repr, _PRECISIONS)), "|".join(_PRECISIONS)),
+    "contact": (" or ".join(map(repr, CONTACT_LAWS)), "|".join(CONTACT_LAWS)),
+}
+#: The groups of keys, in the order --help lists them.
+_GROUP_NAMES = ("physics", "numerics", "run control")
+_POSITIVE = (0, _INF, "()")
+_NON_NEGATIVE = (0, _INF, "[)")
+
+
+class _Key(NamedTuple):
+    """One key's entry in the table: the metadata of its `Config` field (see `_key`)."""
+
+    kind: str
+    lo: float | None
+    hi: float | None
+    interval: str
+    shown: str
+    meaning: str  # (index 5: post/aggregate.py takes axis units from it)
+    group: str
+    restart: int
+    derive: Callable[[dict], object] | None
+    default: object
+
+
+def _text(v) -> str:
+    # a plain default as --help shows it: 1e-06 as 1e-6, 600.0 as 600, True as true
+    if isinstance(v, str):
+        return v
+    if v is None or isinstance(v, bool):
+        return _show(v)
+    return f"{v:g}".replace("e-0", "e-").replace("e+0", "e+")
+
+
+def _key(default, kind: str, bounds: tuple | None, meaning: str, *, group: str,
+         shown: str | None = None, derive: Callable[[dict], object] | None = None,
+         restart: int = 0):
+    """Declare a configuration key: a `Config` field whose metadata is its table entry.
+
+    Parameters
+    ----------
+    default : object
+        The value of a key not given; None for a key that has no value unless given
+        (``E``) or whose value `derive` computes. Only keys with default None accept
+        None (or ``"none"``) as a value.
+    kind : str
+        ``"real"``, ``"int"``, ``"even"`` (an even integer), or one of `_TEXT_KINDS`.
+    bounds : tuple or None
+        ``(lower, upper, interval)`` of a number, the interval one of ``"[]"``, ``"[)"``,
+        ``"()"``, ``"(]"``; None for the other kinds.
+    meaning : str
+        What the key means, for --help.
+    group : str
+        ``"physics"``, ``"numerics"`` or ``"run control"``.
+    shown : str, optional
+        The default as --help shows it (``"2a"``); by default the default's own text.
+    derive : callable, optional
+        The default of a key given as None: ``derive(r)`` from the dict ``r`` of the keys
+        resolved so far (those before it in `FIELDS` order).
+    restart : int
+        0: a restart keeps the checkpoint's value. ``k > 0``: a restart may change the
+        key, listed ``k``-th in `RESTART_KEYS`.
+
+    Returns
+    -------
+    dataclasses.Field
+        ``field(default=default, metadata={"key": _Key(...)})``.
+    """
+    numeric = kind in _NUMBER_KINDS
+    if (group not in _GROUP_NAMES or not (numeric or kind in _TEXT_KINDS)
+            or numeric != (bounds is not None) or (derive is not None and default is not None)):
+        raise ValueError(f"inconsistent configuration key {meaning!r}")
+    lo, hi, interval = bounds or (None, None, "")
+    entry = _Key(kind, lo, hi, interval, _text(default) if shown is None else shown, meaning,
+                 group, restart, derive, default)
+    return field(default=default, metadata={"key": entry})
 
 
 def _rule(n: str) -> str:
-    kind, lo, hi, iv = _SPEC[n][:4]
-    if kind in ("bool", "stop", "name", "precision", "contact"):
-        return {"bool": "true or false", "stop": _STOP_FORM,
-                "name": "a non-empty string without path separators",
-                "precision": "'float32' or 'float64'",
-                "contact": "'normal' or 'mindlin'"}[kind]
-    up = {_INF: "", 2**63: "2**63", math.pi / 2: "pi/2"}.get(hi, f"{hi:g}")
+    k = _SPEC[n]
+    if k.kind in _TEXT_KINDS:
+        return _TEXT_KINDS[k.kind][0]
+    up = {_INF: "", 2**63: "2**63", math.pi / 2: "pi/2"}.get(k.hi, f"{k.hi:g}")
     if not up:
-        return f"{'>=' if iv[0] == '[' else '>'} {lo:g}"
-    return f"in {iv[0]}{lo:g}, {up}{iv[1]}"
+        return f"{'>=' if k.interval[0] == '[' else '>'} {k.lo:g}"
+    return f"in {k.interval[0]}{k.lo:g}, {up}{k.interval[1]}"
+
+
+def _within(k: _Key, x) -> bool:
+    return ((x >= k.lo if k.interval[0] == "[" else x > k.lo)
+            and (x <= k.hi if k.interval[1] == "]" else x < k.hi))
 
 
 def _check(n: str, v, r: dict):
-    kind, lo, hi, iv = _SPEC[n][:4]
+    kind = _SPEC[n].kind
     if kind == "bool":
         if not isinstance(v, bool | np.bool_):
             raise ConfigError(n, f"{n} must be true or false, got {_show(v)}")
@@ -167,12 +194,9 @@ def _check(n: str, v, r: dict):
         if not isinstance(v, str) or not v.strip() or any(c in v for c in "/\\\0"):
             raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
         return v
-    if kind == "precision":
-        if not isinstance(v, str) or v.strip().lower() not in ("float32", "float64"):
-            raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
-        return v.strip().lower()
-    if kind == "contact":
-        if not isinstance(v, str) or v.strip().lower() not in CONTACT_LAWS:
+    if kind in ("precision", "contact"):
+        allowed = _PRECISIONS if kind == "precision" else CONTACT_LAWS
+        if not isinstance(v, str) or v.strip().lower() not in allowed:
             raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
         return v.strip().lower()
     number = (int, np.integer) if kind != "real" else (int, float, np.integer, np.floating)
@@ -185,7 +209,7 @@ def _check(n: str, v, r: dict):
         x = _INF
     if kind == "real" and not math.isfinite(x):
         raise ConfigError(n, f"{n} must be a finite number, got {_show(v)}")
-    if not ((x >= lo if iv[0] == "[" else x > lo) and (x <= hi if iv[1] == "]" else x < hi)):
+    if not _within(_SPEC[n], x):
         what = "" if kind == "real" else "an integer "
         raise ConfigError(n, f"{n} must be {what}{_rule(n)}, got {_show(v)}")
     if kind == "even" and x % 2:
@@ -215,6 +239,14 @@ def _stop(v, mu_in: float) -> str:
     return norm
 
 
+def _derive(n: str, r: dict, derived: set):
+    # the table's default of a key given as None; a None result leaves it None, not derived
+    x = r[n] = _SPEC[n].derive(r)
+    if x is not None:
+        derived.add(n)
+    return x
+
+
 def _stiffness(r: dict, derived: set) -> None:
     es, e, nu = r["E_star"], r["E"], r["nu"]
     mindlin = r["contact"] == "mindlin"
@@ -226,31 +258,34 @@ def _stiffness(r: dict, derived: set) -> None:
         raise ConfigError("nu" if nu is None else "E", "E and nu go together (give either "
                           f"E_star, or E > 0 and -1 < nu < 0.5; nu alone only with contact = "
                           f"'mindlin'), got E = {_show(e)} and nu = {_show(nu)}")
-    if mindlin and nu is None:
-        nu = r["nu"] = MINDLIN_NU
-        derived.add("nu")
+    if nu is None:
+        nu = _derive("nu", r, derived)
     if mindlin and nu < 0:
         raise ConfigError("nu", f"nu must be in [0, 0.5) with contact = 'mindlin' (K_t / K_n = "
                           f"2 (1 - nu) / (2 - nu)), got {nu!r}")
     if es is None:
-        es = r["E_star"] = 500e3 if e is None else e_star_from(e, nu)
-        derived.add("E_star")
+        es = _derive("E_star", r, derived)
     if not math.isfinite(es):
         raise ConfigError("E_star", f"E_star = E / (2 (1 - nu^2)) must be finite, got {es!r} "
                           f"from E = {e!r}, nu = {nu!r}")
+
+
+#: Keys whose defaults `_stiffness` derives once E and nu are known (after nu, not in turn).
+_WITH_E = ("E_star", "nu")
 
 
 def _validate(v: Mapping) -> tuple[dict, set]:
     """Check raw values in FIELDS order, resolving the None defaults on the way."""
     r, derived = {}, set()
     for n in FIELDS:
-        if n in _NULLABLE and _is_none(v[n]):
-            r[n] = _DEFAULTS[n](r) if n in _DEFAULTS else None
-            if n in _DEFAULTS:
-                derived.add(n)
-                if not (math.isfinite(r[n]) and (r[n] > 0 or n in _ZERO_DEFAULT_OK)):
-                    raise ConfigError(n, f"{n} resolved to {r[n]!r} from its default "
-                                      f"{_SPEC[n][4]}; give it as a finite number > 0")
+        k = _SPEC[n]
+        if k.default is None and _is_none(v[n]):
+            r[n] = None
+            if k.derive is not None and n not in _WITH_E:
+                x = _derive(n, r, derived)
+                if not (math.isfinite(x) and _within(k, x)):
+                    raise ConfigError(n, f"{n} resolved to {x!r} from its default "
+                                      f"{k.shown}; give it as a finite number {_rule(n)}")
         else:
             r[n] = _check(n, v[n], r)
         if n == "h0" and r[n] >= 2 * r["a"]:
@@ -268,49 +303,104 @@ def _validate(v: Mapping) -> tuple[dict, set]:
 class Config:
     """Validated run parameters (names and meaning as in MODEL.md).
 
-    Constructing a Config validates it and replaces the None defaults of `D`, `rbar`,
-    `h0`, `E_star`, `dt_max` and `k_stab` by their resolved values; `E` and `nu` stay
-    as given, except that ``contact = "mindlin"`` resolves a missing `nu` to `MINDLIN_NU`.
-    Invalid values raise `ConfigError`.
+    Constructing a Config validates it and replaces the None defaults of the keys with a
+    derived default (`D`, `rbar`, `h0`, `E_star`, `fill_tol`, `dt_max`, `k_stab`) by their
+    resolved values; `E` and `nu` stay as given, except that ``contact = "mindlin"``
+    resolves a missing `nu` to `MINDLIN_NU`. Invalid values raise `ConfigError`.
+
+    The fields are the table of keys (`_key`: default, kind, range, default as --help shows
+    it, meaning, group, restart).
     """
 
-    Nx: int = 80
-    Ny: int = 80
-    a: float = 1e-3
-    D: float | None = None
-    rbar: float | None = None
-    h0: float | None = None
-    lam: float = 0.3
-    seed: int = 0
-    contact: str = "normal"
-    E_star: float | None = None
-    E: float | None = None
-    nu: float | None = None
-    mu_f: float = 0.5
-    mu_in: float = 28e-3
-    mu_def: float = 1e-3
-    q: float = 1e-6
-    sigma: float = 45e-3
-    theta: float = 0.0
-    mechanics: bool = True
-    trapping: bool = True
-    fill_batch: int = 1
-    fill_tol: float | None = None
-    dt_max: float | None = None
-    stop: str = "percolation"
-    couple_rtol: float = 1e-6
-    couple_max_it: int = 100
-    couple_extrapolate: bool = True
-    couple_anderson: int = 0
-    couple_relax: bool = True
-    couple_newton: bool = True
-    haines_drop: float = 0.05
-    k_stab: float | None = None
-    snapshot_pv: float = 0.05
-    snapshot_precision: str = "float32"
-    max_steps: int = 0
-    checkpoint_every_s: float = 600.0
-    name: str = "run"
+    Nx: int = _key(80, "even", (4, 100_000, "[]"), "pores along x", group="physics")
+    Ny: int = _key(80, "even", (4, 100_000, "[]"), "pores along y", group="physics")
+    a: float = _key(1e-3, "real", _POSITIVE, "particle radius (m)", group="physics",
+                    shown="1e-3")
+    D: float | None = _key(None, "real", _POSITIVE, "cell depth (m)", group="physics",
+                           shown="2a", derive=lambda r: 2.0 * r["a"])
+    rbar: float | None = _key(None, "real", _POSITIVE,
+                              "mean throat radius (m), (1+lam) rbar < a", group="physics",
+                              shown="a/2", derive=lambda r: r["a"] / 2.0)
+    h0: float | None = _key(None, "real", _POSITIVE, "initial contact contraction (m), < 2a",
+                            group="physics", shown="a/10", derive=lambda r: r["a"] / 10.0)
+    lam: float = _key(0.3, "real", (0, 1, "[)"), "throat-radius disorder", group="physics")
+    seed: int = _key(0, "int", (0, 2**63, "[)"), "disorder realization (HDF5 int64)",
+                     group="physics")
+    contact: str = _key("normal", "contact", None,
+                        "contact law: normal (Hertz only) or mindlin (+ tangential springs)",
+                        group="physics")
+    E_star: float | None = _key(None, "real", _POSITIVE, "contact modulus E* (Pa), not with E",
+                                group="physics", shown="500e3",
+                                derive=lambda r: 500e3 if r["E"] is None
+                                else e_star_from(r["E"], r["nu"]))
+    E: float | None = _key(None, "real", _POSITIVE, "Young's modulus (Pa), with nu",
+                           group="physics")
+    nu: float | None = _key(None, "real", (-1, 0.5, "()"),
+                            "Poisson's ratio: E* = E / (2 (1 - nu^2)); mindlin: K_t/K_n, "
+                            f"default {MINDLIN_NU:g}", group="physics",
+                            derive=lambda r: MINDLIN_NU if r["contact"] == "mindlin" else None)
+    mu_f: float = _key(0.5, "real", _POSITIVE, "mindlin: grain friction, |T| <= mu_f F_n",
+                       group="physics")
+    mu_in: float = _key(28e-3, "real", _NON_NEGATIVE, "invading viscosity (Pa s), 0: inviscid",
+                        group="physics", shown="28e-3")
+    mu_def: float = _key(1e-3, "real", _POSITIVE, "defending viscosity (Pa s)",
+                         group="physics", shown="1e-3")
+    q: float = _key(1e-6, "real", _POSITIVE, "injection rate (m^3/s)", group="physics")
+    sigma: float = _key(45e-3, "real", _NON_NEGATIVE, "interfacial tension (N/m)",
+                        group="physics", shown="45e-3")
+    theta: float = _key(0.0, "real", (0, math.pi / 2, "[)"),
+                        "contact angle (rad), drainage only", group="physics")
+    mechanics: bool = _key(True, "bool", None, "solve the solid (two-way coupling)",
+                           group="physics")
+    trapping: bool = _key(True, "bool", None, "trap enclosed defending fluid", group="physics")
+    fill_batch: int = _key(1, "int", (1, _INF, "[]"), "pores that fill per step",
+                           group="numerics")
+    # The window is as accurate as one pore a step on stable fronts only (verification
+    # check 7, model note 11): a less viscous invader fingers, and its fingers are chaotic;
+    # an inviscid one is the invasion-percolation limit, one pore a step by definition.
+    fill_tol: float | None = _key(
+        None, "real", (0, 1e3, "[]"),
+        "pores filling within (1 + fill_tol) x the first fill time share a step",
+        group="numerics", shown=f"{FILL_TOL_STABLE:g} if mu_in >= mu_def, else 0 (one pore a step)",
+        derive=lambda r: FILL_TOL_STABLE if r["mu_in"] >= r["mu_def"] > 0 else 0.0)
+    dt_max: float | None = _key(None, "real", _POSITIVE, "time-step cap (s)", group="numerics",
+                                shown="10 Vp/q",
+                                derive=lambda r: 10.0 * pore_volume(r["a"], r["D"]) / r["q"])
+    stop: str = _key("percolation", "stop", None, "when to stop, X > 0", group="run control",
+                     restart=1)
+    couple_rtol: float = _key(1e-6, "real", (0, 1, "()"),
+                              "coupling tolerance on max |dr| / rbar", group="numerics")
+    couple_max_it: int = _key(100, "int", (1, _INF, "[]"), "coupling iterations per step",
+                              group="numerics", restart=5)
+    couple_extrapolate: bool = _key(True, "bool", None,
+                                    "skip a mechanics solve whose predicted |dr| is converged",
+                                    group="numerics")
+    couple_anderson: int = _key(0, "int", (0, 50, "[]"),
+                                "Anderson depth of the coupling loop (soft solids), 0: plain "
+                                "loop", group="numerics")
+    couple_relax: bool = _key(True, "bool", None,
+                              "halve the loop's step while it still oscillates (soft solids)",
+                              group="numerics")
+    couple_newton: bool = _key(True, "bool", None,
+                               "coupled Newton where the loop does not converge (soft solids)",
+                               group="numerics")
+    haines_drop: float = _key(0.05, "real", (0, 1, "()"),
+                              "relative P_inj fall counted as Haines jump", group="run control")
+    k_stab: float | None = _key(
+        None, "real", _POSITIVE, "Jacobian stabilisation stiffness (N/m)", group="numerics",
+        shown="1e-6 K(h0)",
+        derive=lambda r: 1e-6 * float(hertz_force_stiffness(r["h0"], r["E_star"], r["a"])[1]))
+    snapshot_pv: float = _key(0.05, "real", _NON_NEGATIVE, "PV between snapshots, 0: none",
+                              group="run control", restart=3)
+    snapshot_precision: str = _key("float32", "precision", None,
+                                   "dtype of the snapshot fields s p u r_x r_y",
+                                   group="run control")
+    max_steps: int = _key(0, "int", (0, _INF, "[]"), "safety cap on steps, 0: none",
+                          group="run control", restart=2)
+    checkpoint_every_s: float = _key(600.0, "real", _NON_NEGATIVE,
+                                     "wall seconds between checkpoints, 0: on SIGTERM/SIGUSR1 "
+                                     "only", group="run control", restart=4)
+    name: str = _key("run", "name", None, "run name", group="run control")
     # which fields were resolved from defaults, so that replace() derives them afresh
     _derived: frozenset = field(default=frozenset(), init=False, repr=False, compare=False)
 
@@ -443,9 +533,9 @@ class Config:
         for n in FIELDS:
             v = getattr(self, n)
             if n in self._derived:
-                lines.append(f"# {n} = {_toml_value(v)}  (derived)")
+                lines.append(f"# {n} = {toml_value(v)}  (derived)")
             elif v is not None:
-                lines.append(f"{n} = {_toml_value(v)}")
+                lines.append(f"{n} = {toml_value(v)}")
         return "\n".join(lines) + "\n"
 
     def to_overrides(self) -> list[str]:
@@ -458,7 +548,7 @@ class Config:
             default; ``resolve(None, cfg.to_overrides()) == cfg``.
         """
         base = Config()
-        return [f"{n}={_toml_value(getattr(self, n))}" for n in FIELDS
+        return [f"{n}={toml_value(getattr(self, n))}" for n in FIELDS
                 if n not in self._derived and getattr(self, n) is not None
                 and getattr(self, n) != getattr(base, n)]
 
@@ -467,7 +557,7 @@ class Config:
         lines = [f"Config {self.name!r}: {self.Nx} x {self.Ny} pores, stop at {self.stop}"]
         for n in FIELDS:
             v = getattr(self, n)
-            text = "none" if v is None else _toml_value(v)
+            text = "none" if v is None else toml_value(v)
             lines.append(f"  {n:<{width}} = {text}" + ("  (derived)" if n in self._derived
                                                        else ""))
         return "\n".join(lines)
@@ -500,7 +590,14 @@ class Config:
         return float(num) if num else None
 
 
-FIELDS = [f.name for f in fields(Config) if not f.name.startswith("_")]
+#: The table: each key's entry (`_key`), in field order.
+_SPEC = {f.name: f.metadata["key"] for f in fields(Config) if "key" in f.metadata}
+FIELDS = list(_SPEC)
+#: The keys of each group ("physics", "numerics", "run control"), in `FIELDS` order.
+GROUPS = {g: tuple(n for n in FIELDS if _SPEC[n].group == g) for g in _GROUP_NAMES}
+#: Keys a restart may change (run control); the physics stays that of the checkpoint.
+RESTART_KEYS = tuple(sorted((n for n in FIELDS if _SPEC[n].restart),
+                            key=lambda n: _SPEC[n].restart))
 
 
 def _checked_init(init):
@@ -517,8 +614,18 @@ def _checked_init(init):
 Config.__init__ = _checked_init(Config.__init__)
 
 
-def _toml_value(v) -> str:
-    """A configuration value as TOML, which is also how ``--set`` reads it."""
+def toml_value(v) -> str:
+    """A configuration value as TOML, which is also how ``--set`` reads it.
+
+    Parameters
+    ----------
+    v : bool, int, float or str
+
+    Returns
+    -------
+    str
+        ``true``, ``0.5``, ``"pv:2"``: ``parse_override(f"key={toml_value(v)}")`` gives ``v``.
+    """
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int | float):
@@ -531,16 +638,23 @@ def _toml_value(v) -> str:
 
 
 def describe_fields() -> str:
-    """One line per config key: name, default, allowed values and meaning (for --help)."""
-    short = {"bool": "true|false", "stop": "percolation|pv:X|time:X", "name": "string",
-             "precision": "float32|float64", "contact": "normal|mindlin"}
+    """The configuration keys for --help, under their group headings.
+
+    Returns
+    -------
+    str
+        For each group of `GROUPS` a heading line (``physics:``), then one line per key:
+        name, default, allowed values and meaning.
+    """
     lines = []
     width = max(len(n) for n in FIELDS) + 2
-    for n in FIELDS:
-        kind, default, meaning = _SPEC[n][0], _SPEC[n][4], _SPEC[n][5]
-        rule = short.get(kind) or ("int " if kind in ("int", "even") else "") + _rule(n)
-        lines.append(f"  {n:<{width}}{default:<12}{('even ' if kind == 'even' else '') + rule:<26}"
-                     f"{meaning}")
+    for group, names in GROUPS.items():
+        lines.append(f"{group}:")
+        for n in names:
+            k = _SPEC[n]
+            rule = (_TEXT_KINDS[k.kind][1] if k.kind in _TEXT_KINDS
+                    else {"even": "even int ", "int": "int "}.get(k.kind, "") + _rule(n))
+            lines.append(f"  {n:<{width}}{k.shown:<12}{rule:<26}{k.meaning}")
     return "\n".join(lines)
 
 
@@ -676,7 +790,7 @@ def parse_override(text: str) -> tuple[str, object]:
     except tomllib.TOMLDecodeError:
         parsed = {}
     value = parsed["v"] if len(parsed) == 1 else raw
-    if key in _STR_FIELDS:
+    if _SPEC[key].kind in _TEXT_KINDS.keys() - {"bool"}:  # the string kinds
         return key, value if isinstance(value, str) else raw
     if value is raw:
         try:

@@ -12,6 +12,7 @@ __all__ = [
     "entry_pressure",
     "meniscus_drive",
     "meniscus_flux",
+    "meniscus_source",
     "plain_flux",
     "hertz_force_stiffness",
     "mindlin_ratio",
@@ -147,6 +148,29 @@ def meniscus_flux(g, dp, Pc):
         Flux from the invaded pore into the other (m^3/s), ``>= 0`` for ``g >= 0``.
     """
     return g * np.maximum(meniscus_drive(dp, Pc), 0.0)
+
+
+def meniscus_source(g, Pc):
+    """The capillary part of a flowing meniscus's flux, ``g Pc`` (MODEL.md section 3).
+
+    On a flowing meniscus ``meniscus_flux(g, dp, Pc) = plain_flux(g, dp) -
+    meniscus_source(g, Pc)``: the linear form the pressure solve assembles (a plain throat
+    with this source moved to the right-hand side), and the part of the injected flow that
+    does not scale with ``P_inj``.
+
+    Parameters
+    ----------
+    g : array_like
+        Throat conductance (m^3 / (Pa s)).
+    Pc : array_like
+        Entry pressure (Pa).
+
+    Returns
+    -------
+    ndarray
+        ``g Pc`` (m^3/s).
+    """
+    return g * Pc
 
 
 def plain_flux(g, dp):

@@ -2,15 +2,17 @@
 
 Batch systems send SIGTERM (or a requested SIGUSR1, e.g. SLURM ``--signal=USR1@300``)
 before killing a job. The handler only sets a flag; after the current step every rank
-learns of it through one reduction, the run writes a checkpoint and stops with
+learns of it through one reduction, the run writes a checkpoint at the next step where one
+may be taken (:func:`pnm_petsc.solver.checkpoint.rebuilds_at`) and stops with
 :data:`~pnm_petsc.model.errors.EXIT_CHECKPOINTED`, saying how to resume.
 """
 
-import os
 import signal
 import time
 
 from mpi4py import MPI
+
+from ..solver.checkpoint import rebuilds_at
 
 
 def _max2(a, b, _datatype=None):
@@ -32,7 +34,8 @@ class Interrupted(Exception):
 
 
 class RunControl:
-    """Called after every step by :meth:`Simulation.run`; collective.
+    """An observer of the run driver (:meth:`after_step`): checkpoints and signals;
+    collective.
 
     Parameters
     ----------
@@ -41,24 +44,18 @@ class RunControl:
     every_s : float
         Wall seconds between checkpoints (0: only on a signal).
     mpi : mpi4py communicator
+    shared : RunControl, optional
+        Another control whose handler catches the signals (the farm installs one for all).
     """
 
     def __init__(self, writer, every_s, mpi, shared=None):
         self.writer, self.every_s, self.mpi = writer, every_s, mpi
-        self.shared = shared  # another control whose handler catches the signals
+        self.shared = shared
         self.signum = 0
         self.pending = False
         self.last = time.perf_counter()
         self.checkpoints = 0
         self._previous = {}
-        # Fault injection for the tests: PNM_PETSC_FAULT="RANK:STEP[:NAME]" raises on one
-        # rank (of the run named NAME only, if given).
-        fault = os.environ.get("PNM_PETSC_FAULT", "").split(":")
-        self.fault = (int(fault[0]), int(fault[1])) if len(fault) >= 2 else None
-        self.fault_name = fault[2] if len(fault) > 2 else None
-        # ... and PNM_PETSC_SIGNAL_AT_STEP=N acts as if SIGUSR1 arrived after step N.
-        at = os.environ.get("PNM_PETSC_SIGNAL_AT_STEP", "")
-        self.signal_at = int(at) if at else None
 
     def install(self):
         """Catch the batch system's warning signals (main thread only)."""
@@ -75,23 +72,24 @@ class RunControl:
     def _on_signal(self, signum, frame):
         self.signum = signum
 
-    def __call__(self, sim):
-        from ..solver.simulation import PC_REFRESH_STEPS
+    def after_step(self, driver):
+        """Checkpoint when due or signalled (at a checkpointable step); stop if signalled.
 
-        if self.fault and self.fault == (self.mpi.rank, sim.step) and \
-                self.fault_name in (None, sim.cfg.name):
-            raise RuntimeError(f"injected fault on rank {self.mpi.rank} at step {sim.step}")
-        if self.signal_at is not None and sim.step == self.signal_at:
-            self.signum = signal.SIGUSR1
+        Raises
+        ------
+        Interrupted
+            A signal arrived: the checkpoint is written, the run stops here.
+        """
+        sim = driver.sim
         now = time.perf_counter()
         due = self.every_s > 0 and now - self.last >= self.every_s and self.mpi.rank == 0
         local = self.shared.signum if self.shared is not None else self.signum
         # One reduction a step carries both the signal and rank 0's clock.
         signum, due = self.mpi.allreduce((int(local), int(due)), op=_MAX2)
         self.pending |= bool(signum) or bool(due)
-        # Only where the preconditioner is rebuilt anyway: the restart is then exact.
-        if self.pending and sim.step % PC_REFRESH_STEPS == 0:
-            self.writer.checkpoint(sim)
+        # Only where the preconditioners are rebuilt anyway: the restart is then exact.
+        if self.pending and rebuilds_at(sim.step):
+            self.writer.checkpoint(driver)
             self.checkpoints += 1
             self.pending = False
             self.last = time.perf_counter()

@@ -11,6 +11,8 @@ import sys
 import time
 import traceback
 
+from ..model.cmdline import is_number, split_petsc_args
+
 _RANK_VARS = ("OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK", "MV2_COMM_WORLD_RANK",
               "SLURM_PROCID")
 
@@ -28,36 +30,6 @@ def rank_from_env():
             except ValueError:
                 pass
     return 0
-
-
-def is_number(text):
-    """Whether ``text`` parses as a float (``-1e-3`` is a value, not an option)."""
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-def split_petsc_args(argv):
-    """Split ``argv`` into ``(ours, petsc)``: PETSc options start with one dash.
-
-    A PETSc option takes the next word as its value unless that word is itself an option.
-    """
-    ours, petsc = [], []
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a.startswith("-") and not a.startswith("--") and a != "-h" and len(a) > 1 \
-                and not is_number(a):
-            petsc.append(a)
-            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or is_number(argv[i + 1])):
-                petsc.append(argv[i + 1])
-                i += 1
-        else:
-            ours.append(a)
-        i += 1
-    return ours, petsc
 
 
 def init_petsc(petsc_args=()):

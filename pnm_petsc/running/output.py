@@ -64,7 +64,7 @@ class RunWriter:
     path : str
         Final path of the run file.
     sim : Simulation
-        The run.
+        The run (its configuration, lattice and network).
     provenance : dict, optional
         Attributes for ``/provenance``.
     resume_from : str, optional
@@ -155,9 +155,9 @@ class RunWriter:
         self._attrs("provenance", self.provenance)
         self._group("network")
         self._group("snapshots")
-        self.io.write(self.h5, "network", "r0_x", "xedge", sim.r0)
-        self.io.write(self.h5, "network", "r0_y", "yedge", sim.r0)
-        self.io.write(self.h5, "network", "inlet", "pore", sim.inlet, np.int8)
+        self.io.write(self.h5, "network", "r0_x", "xedge", sim.radii.r0)
+        self.io.write(self.h5, "network", "r0_y", "yedge", sim.radii.r0)
+        self.io.write(self.h5, "network", "inlet", "pore", sim.state.inlet, np.int8)
         self._flush()
 
     def _flush(self):
@@ -191,8 +191,9 @@ class RunWriter:
         io.write(self.h5, name, "open_y", "yedge", nodes["open"], np.int8)
         self._flush()
 
-    def _results(self, sim, summary, status, error):
+    def _results(self, driver, summary, status, error):
         """Series, per-pore record, summary and the state to continue from."""
+        sim = driver.sim
         series = sim.record.series
         ts = self._group("timeseries")
         for k, v in series.items():
@@ -206,26 +207,27 @@ class RunWriter:
             if hg is not None:
                 hg.create_dataset(name, data=col)
         self._group("pores")
-        self.io.write(self.h5, "pores", "t_invaded", "pore", sim.t_invaded)
+        self.io.write(self.h5, "pores", "t_invaded", "pore", sim.state.t_invaded)
         write_s = self.mpi.bcast(self.seconds)
         self._attrs("summary", {**summary, "version": __version__, "status": status,
                                 "error": error, "write_s": write_s,
                                 "rss_max_mb": peak_memory_mb(self.mpi)})
-        state, fields = sim.checkpoint_state()
+        state, fields = driver.checkpoint_state()
         self._group("checkpoint")
         self._attrs("checkpoint", state)
         for name, (kind, values, dtype) in fields.items():
             self.io.write(self.h5, "checkpoint", name, kind, values, dtype)
 
     @_timed
-    def checkpoint(self, sim):
-        """Publish the run so far as ``<out>``, intact whatever happens next."""
+    def checkpoint(self, driver):
+        """Publish the run so far as ``<out>``, intact whatever happens next (the state
+        of ``driver``'s simulation and schedule)."""
         self._close()
         if self.rank == 0:
             shutil.copyfile(self.partial, self.ckpt_tmp)
         self.mpi.Barrier()
         self._open(self.ckpt_tmp)
-        self._results(sim, sim.summary(), "checkpoint", "")
+        self._results(driver, driver.sim.summary(), "checkpoint", "")
         self._close()
         if self.rank == 0:
             _fsync(self.ckpt_tmp)
@@ -233,9 +235,9 @@ class RunWriter:
         self.mpi.Barrier()
         self._open()
 
-    def finish(self, sim, summary, status="complete", error=""):
-        """Write the results and publish the file as ``<out>``."""
-        self._results(sim, summary, status, error)
+    def finish(self, driver, summary, status="complete", error=""):
+        """Write the results (of ``driver``'s run) and publish the file as ``<out>``."""
+        self._results(driver, summary, status, error)
         self._attrs("provenance", {"end": self.mpi.bcast(_now())})
         self._close()
         if self.rank == 0:

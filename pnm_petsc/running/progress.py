@@ -22,7 +22,10 @@ class Progress:
         self.last = time.perf_counter()
         self.header_done = False
 
-    def __call__(self, sim):
+    def after_step(self, driver):
+        """A line if ``every`` seconds have passed since the last (an observer of the run
+        driver)."""
+        sim = driver.sim
         now = time.perf_counter()
         if not self.root or self.every <= 0 or now - self.last < self.every:
             return
@@ -33,7 +36,7 @@ class Progress:
         s = sim.record.series
         print(f"{sim.step:>7d} {s['PV'][-1]:>9.4f} {s['P_inj'][-1]:>11.5g} {s['S'][-1]:>7.4f} "
               f"{s['n_invaded'][-1]:>8d} {s['coupling_its'][-1]:>6d} {s['ksp_its'][-1]:>5d} "
-              f"{s['snes_its'][-1]:>5d} {s['n_open'][-1]:>6d} {now - sim.wall0:>8.1f}",
+              f"{s['snes_its'][-1]:>5d} {s['n_open'][-1]:>6d} {now - sim.clock.wall0:>8.1f}",
               flush=True)
 
 

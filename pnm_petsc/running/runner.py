@@ -9,6 +9,7 @@ import sys
 from dataclasses import dataclass, field
 
 from ..model.errors import EXIT_CHECKPOINTED, EXIT_OK, EXIT_RUN_FAILED, PnmError
+from ..solver.driver import EveryStep, RunDriver
 from ..solver.simulation import Simulation
 from .control import Interrupted, RunControl
 from .output import RunWriter
@@ -48,25 +49,32 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
         Print the banner and the summary table (on the communicator's rank 0).
     signals : RunControl, optional
         A control whose signal flag is shared (the farm installs one handler for all runs).
-    progress : callable, optional
-        ``progress(sim)`` after every step, instead of the progress lines.
+    progress : callable or observer, optional
+        ``progress(sim)`` after every step, or an observer of the run driver (with
+        ``after_step``), instead of the progress lines.
     """
     mpi = comm.tompi4py()
     root = mpi.rank == 0
     if progress is None:
         progress = Progress(progress_every if verbose else 0, root)
-    sim = Simulation(cfg, comm, progress=progress)
+    elif not hasattr(progress, "after_step"):
+        progress = EveryStep(progress)
+    sim = Simulation(cfg, comm)
+    driver = RunDriver(sim)
+    writer, clean = None, True
     try:
         if restart:
-            sim.restore(restart)
+            driver.restore(restart)
             mpi.Barrier()  # everyone has read the checkpoint before it is copied over
         if restart and sim.done():
             if root and verbose:
                 print(f"{restart}: nothing to do, the run already meets stop = {cfg.stop}")
             return Outcome(EXIT_OK, sim.summary())
         prov = provenance(mpi, list(argv), restart)
-        writer = sim.writer = RunWriter(out, sim, provenance=prov, resume_from=restart)
+        writer = RunWriter(out, sim, provenance=prov, resume_from=restart)
         control = RunControl(writer, cfg.checkpoint_every_s, mpi, shared=signals)
+        # snapshots to the writer; after a step, progress, then checkpoints and signals
+        driver.observers += [writer, progress, control]
         if signals is None:
             control.install()
         if root and verbose:
@@ -74,7 +82,7 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
             print(f"pnm_petsc: {cfg.name}, {cfg.Nx} x {cfg.Ny} pores on {mpi.size} rank(s), "
                   f"{what}, stop at {cfg.stop}; writing {out}", flush=True)
         try:
-            summary = sim.run(control)
+            summary = driver.run()
         except Interrupted as exc:
             writer.abandon(remove=True)
             if root and verbose:
@@ -85,25 +93,30 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
             # Raised on every rank together (the solvers' decisions are collective).
             summary = sim.summary()
             error = f"step {sim.step}, t = {sim.t:.6g} s: {exc}"
-            writer.finish(sim, summary, status="failed", error=error)
+            writer.finish(driver, summary, status="failed", error=error)
             if root and verbose:
                 print(f"error at step {sim.step}, t = {sim.t:.6g} s: {exc}\n"
                       f"(the run file {out} records the steps done)", file=sys.stderr)
             return Outcome(EXIT_RUN_FAILED, summary, error, exc)
         finally:
             control.uninstall()
-        writer.finish(sim, summary)
+        writer.finish(driver, summary)
         if root and verbose:
             print(summary_table(cfg, summary, sim.record), flush=True)
         if root:
             write_xdmf_quietly(out, verbose)
         return Outcome(EXIT_OK, summary)
     except Exception:
-        if mpi.size == 1 and sim.writer is not None:
-            sim.writer.abandon()  # closed, so that the caller can record the crash in it
+        # An unexpected error, maybe on this rank alone: with other ranks, which may be
+        # waiting in a collective, nothing collective (freeing the solvers is); the caller
+        # aborts every rank.
+        clean = mpi.size == 1
+        if clean and writer is not None:
+            writer.abandon()  # closed, so that the caller can record the crash in it
         raise
     finally:
-        sim.destroy()
+        if clean:
+            sim.destroy()
 
 
 def write_xdmf_quietly(out, verbose=True):

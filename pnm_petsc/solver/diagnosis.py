@@ -1,7 +1,7 @@
 """Why the solid or the coupling loop did not converge: the sentences of the error messages.
 
-A mixin of :class:`~pnm_petsc.solver.mechanics.MechanicsProblem` (it reads that class's
-springs, displacement and lattice); every method is collective and returns the same text on
+:class:`SolidDiagnosis` reads the springs of a :class:`~.solid_problem.SolidProblem` at
+the displacements it is given; every method is collective and returns the same text on
 every rank.
 """
 
@@ -12,12 +12,24 @@ from .lattice import grid_view
 
 
 class SolidDiagnosis:
-    """Where a solve of the solid (or the loop around it) went wrong, in words."""
+    """Where a solve of the solid (or the loop around it) went wrong, in words.
+
+    Parameters
+    ----------
+    problem : SolidProblem
+        The solid whose springs it reads.
+    """
 
     #: A node whose springs give it less than this fraction of K(h0) along an axis has no
     #: solid support there (both contacts open or about to; with Mindlin contacts also no
     #: tangential stiffness left, open or sliding): only the pore pressure places it.
     WEAK = 1e-2
+
+    def __init__(self, problem):
+        self.problem = problem
+        self.lat, self.cfg = problem.lat, problem.cfg
+        self.K0, self.F0 = problem.K0, problem.F0
+        self.fixed, self.mindlin = problem.fixed, problem.mindlin
 
     def _axis_stiffness(self, X):
         """Contractions and the stiffness of every owned node along x and y (collective).
@@ -26,10 +38,10 @@ class SolidDiagnosis:
         ``(2, nnx, nny)`` stiffnesses (normal springs of the axis, plus with Mindlin
         contacts the tangential ones across it).
         """
-        H, _, K = self._springs_at(X)
+        H, _, K = self.problem.springs_at(X)
         S = np.stack([K[0] + K[1], K[2] + K[3]])
         if self.mindlin:
-            kt = self._shear[1]
+            kt = self.problem.shear[1]
             S += np.stack([kt[2] + kt[3], kt[0] + kt[1]])
         return H.copy(), S
 
@@ -57,12 +69,6 @@ class SolidDiagnosis:
         rank = self.lat.mpi.allreduce(self.lat.mpi.rank if mine == best else self.lat.mpi.size,
                                       op=MPI.MIN)
         return best, (idx if self.lat.mpi.rank == rank else None)
-
-    def _worst_residual(self):
-        """Where the residual of the last solve is largest (collective), for messages."""
-        self.snes.computeFunction(self.u, self._F)
-        return self.worst_residual(self.u, self._F, "Newton did not carry it to the next "
-                                   "contact")
 
     def worst_residual(self, X, F, unheld):
         """Where the residual ``F`` at displacement ``X`` is largest, in words (collective).
@@ -110,11 +116,13 @@ class SolidDiagnosis:
     #: couple_max_it iterations is not converging slowly: it oscillates.
     OSCILLATING = 0.1
 
-    def cycle_diagnosis(self, u_prev, change=0.0):
+    def cycle_diagnosis(self, u, u_prev, change=0.0):
         """Why the coupling loop did not converge, if it cannot.
 
         Parameters
         ----------
+        u : PETSc.Vec
+            The displacement after the last solve.
         u_prev : ndarray
             This rank's block of the displacement before the last solve.
         change : float
@@ -129,12 +137,11 @@ class SolidDiagnosis:
             :attr:`OSCILLATING`); None when it only converges slowly (collective: the same
             on every rank).
         """
-        U = grid_view(self.u.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny)
+        U = grid_view(u.getArray(readonly=True), 2, self.lat.nnx, self.lat.nny)
         P = grid_view(u_prev, 2, self.lat.nnx, self.lat.nny)
         val, idx = self._global_argmax(np.abs(U - P))
-        self._trial.setArray(u_prev)
-        H0_, S0_ = self._axis_stiffness(self._trial)
-        H1_, S1_ = self._axis_stiffness(self.u)
+        H0_, S0_ = self._axis_stiffness(self.problem.trial(u_prev))
+        H1_, S1_ = self._axis_stiffness(u)
         text = ""
         if idx is not None:
             d, k, l = idx

@@ -82,38 +82,21 @@ def make_config(spec):
 
 
 def _gather(sim, names):
-    """Requested fields in global order on the run's rank 0 (None elsewhere)."""
-    from ..solver.pressure import TRAPPED
+    """Requested fields in global order on the run's rank 0 (None elsewhere): pore fields
+    ``(Nx, Ny)`` (``trapped``, ``invaded`` as bool), node fields ``(2, Nx+1, Ny+1)``."""
+    from ..solver.gather import FLAGS, NODE_FIELDS, gather
 
-    lat = sim.lat
-    pores, nodes = sim.fields()
-    nodes = dict(nodes, r0=sim.r0)
-    pore = dict(s=pores["s"], p=pores["p"], trapped=(sim.kind == TRAPPED).astype(float),
-                t_invaded=sim.t_invaded, invaded=sim.invaded.astype(float))
-    out = {}
-    for name in names:
-        if name in pore:
-            out[name] = lat.gather_pores(np.asarray(pore[name], dtype=float))
-        else:
-            g = lat.gather_nodes(np.asarray(nodes[name], dtype=float))
-            out[name] = None if g is None else np.ascontiguousarray(np.moveaxis(g, -1, 0))
-    if lat.mpi.rank != 0:
+    out = gather(sim, names)
+    if sim.lat.mpi.rank != 0:
         return None
-    for name in ("trapped", "invaded"):
-        if name in out:
-            out[name] = out[name] > 0.5
-    return out
-
-
-def _options(opts, set_them):
-    from petsc4py import PETSc
-
-    db = PETSc.Options()
-    for k, v in opts.items():
-        if set_them:
-            db[k] = v
+    for name in names:
+        if name in NODE_FIELDS:
+            out[name] = np.ascontiguousarray(np.moveaxis(out[name], -1, 0).astype(float))
+        elif name in FLAGS:
+            out[name] = out[name] > 0
         else:
-            db.delValue(k)
+            out[name] = out[name].astype(float)
+    return out
 
 
 def execute(task, comm):
@@ -141,19 +124,17 @@ def execute(task, comm):
         res.update(key=task.key, wall_s=time.perf_counter() - t0, ranks=mpi.size)
         return res if mpi.rank == 0 else None
     from ..model.errors import PnmError
+    from ..solver.driver import RunDriver
+    from ..solver.options import OptionsScope
     from ..solver.simulation import Simulation
 
     cfg = make_config(task.cfg)
-    _options(task.opts, True)
-    try:
+    with OptionsScope(task.opts):
         sim = Simulation(cfg, comm)
-    finally:
-        _options(task.opts, False)
     status, error, perc, perc_step = "complete", "", None, None
     try:
-        while not sim.done():
-            sim.advance()
-            if sim.percolated and perc is None and not sim.done():
+        for _ in RunDriver(sim).steps():
+            if sim.percolated_now and not sim.done():
                 perc, perc_step = _gather(sim, task.fields), sim.step
             if sim.step % 20 == 0:
                 late = mpi.bcast(time.perf_counter() - t0 > task.max_wall_s)

@@ -1,0 +1,265 @@
+"""The pore-pressure equations (MODEL.md sections 3-5): what is solved, not how.
+
+For a set of flowing menisci the problem is linear: mass conservation at every free pore,
+plain and outlet throats as Hagen-Poiseuille conductances, a flowing meniscus as a plain
+throat with the source ``g Pc`` moved to the right-hand side
+(:func:`~pnm_petsc.model.physics.meniscus_source`), a stuck one carrying nothing. Pores
+held at a pressure (the inlet at ``P_inj``; every invaded pore when ``mu_in = 0``;
+enclosed pores when trapping is off) become identity rows with their columns moved to the
+right-hand side, so the matrix stays symmetric positive definite. The pressures are affine
+in ``P_inj``: ``p = P_inj phi + psi``, with ``phi`` the solution for a unit ``P_inj``
+without capillary sources and ``psi`` the one for ``P_inj = 0`` with them; this class
+assembles the matrix and both right-hand sides, and evaluates what follows from a solution
+(drives across menisci, the injected flow, the seal pressure, fluxes into filling pores).
+The solver (:mod:`.pressure_solver`) owns the KSP, the meniscus set iteration and the rate
+control.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from ..model.errors import PhysicsError
+from ..model.physics import (
+    conductance,
+    effective_viscosity,
+    entry_pressure,
+    meniscus_flux,
+    meniscus_source,
+    plain_flux,
+)
+from .assembly import StencilMatrix
+from .lattice import Lattice, grid_view
+from .state import FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, OUTSIDE, TRAPPED
+
+SEAL_BUMP = 1e-8  # how far past the weakest entry pressure a sealed cluster is pumped
+
+
+@dataclass
+class PressureResult:
+    """What one pressure solve gives the coupling loop and the time step."""
+
+    P_inj: float
+    p: np.ndarray  # owned pore pressures (nx, ny)
+    fill_flux: np.ndarray  # invading-fluid flux into each owned pore (nx, ny), >= 0
+    outflow: float  # invading fluid leaving through the outlet (global)
+    n_active: int  # flowing menisci (global)
+    ksp_its: int
+    solves: int
+    newton_its: int
+    set_its: int
+    v_num: float  # sum |q| v over throats carrying invading fluid (global, for Ca)
+    v_den: float  # sum |q| over the same throats (global)
+
+
+class PressureProblem:
+    """The pore matrix, its two right-hand sides and the throat classes of this rank.
+
+    Parameters
+    ----------
+    lattice : Lattice
+        The distributed lattice.
+    cfg : Config
+        Resolved configuration.
+
+    Attributes
+    ----------
+    A : PETSc.Mat
+        The (dimensionless, scaled by ``g_ref``) matrix, values rewritten in place.
+    b_phi, b_psi : PETSc.Vec
+        Right-hand sides of ``phi`` (unit ``P_inj``) and ``psi`` (capillary sources).
+    active : ndarray of bool
+        ``(4, nx, ny)``: the flowing menisci, the set the solver iterates.
+    dirty : bool
+        Whether the state, the radii or the set changed since the last assembly.
+    """
+
+    def __init__(self, lattice, cfg):
+        self.lat, self.cfg = lattice, cfg
+        da = lattice.pore_da
+        self._stencil = StencilMatrix(lattice.local_rows[:, None], lattice.local_cols,
+                                      lattice.comm, da.createMatrix)
+        self.A = self._stencil.mat
+        self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        self.A.setOption(PETSc.Mat.Option.SPD, True)
+        self.b_phi, self.b_psi = da.createGlobalVec(), da.createGlobalVec()
+        # Global number of every throat of the owned pores (W, E, S, N), the same from
+        # both sides: 2 (i + Nx j) for the x-throat east of pore (i, j), + 1 for the north.
+        I, J, Nx = lattice.I.astype(np.int64), lattice.J.astype(np.int64), cfg.Nx
+        self.throat_id = np.stack([2 * ((I - 1) + Nx * J), 2 * (I + Nx * J),
+                                   2 * (I + Nx * (J - 1)) + 1, 2 * (I + Nx * J) + 1])
+        self.active = np.zeros((4, lattice.nx, lattice.ny), dtype=bool)
+        # Conductance scale of the assembled (dimensionless) matrix.
+        self.g_ref = 4.0 * float(conductance(cfg.rbar, max(cfg.mu_in, cfg.mu_def), 2 * cfg.a))
+        self.dirty = True
+        self.kind = None
+
+    # ------------------------------------------------------------------ state
+    def set_state(self, kind, s, p_trapped):
+        """Pore kinds, saturations and the frozen pressures of trapped pores (owned arrays).
+
+        Called once per time step: exchanges the ghosts the assembly needs.
+        """
+        lat = self.lat
+        self.kind_f = lat.pore_values_ghosts(kind.astype(float), fill=OUTSIDE)
+        self.s_f = lat.pore_values_ghosts(s, fill=0.0)
+        self.kind = kind
+        self.p_trapped = p_trapped
+        kc = Lattice.center(self.kind_f)[None]
+        kn = Lattice.neighbours(self.kind_f)
+        inv_c = (kc == FREE_INVADED) | (kc == HELD_INJ)
+        inv_n = (kn == FREE_INVADED) | (kn == HELD_INJ)
+        trapped_any = (kc == TRAPPED) | (kn == TRAPPED)
+        exists = lat.has_nb
+        self.inv_c = np.broadcast_to(inv_c, exists.shape)
+        self.meniscus = exists & (inv_c != inv_n) & ~trapped_any
+        self.plain = exists & (inv_c == inv_n) & ~trapped_any
+        self.outlet = ~exists & (kc != TRAPPED)
+        self.free_row = (kc[0] == FREE) | (kc[0] == FREE_INVADED)
+        self.nb_free = (kn == FREE) | (kn == FREE_INVADED)
+        self.kc, self.kn = np.broadcast_to(kc, exists.shape), kn
+        # A throat that stopped being a meniscus (both sides invaded) keeps no activity.
+        self.active &= self.meniscus
+        # The pores held at P_inj (the 4 inlet pores when mu_in > 0) and the frame indices of
+        # their neighbours: the injected flow (flow, several times a solve) needs only them.
+        ii, jj = np.nonzero(self.kc[0] == HELD_INJ)
+        self._inj = (slice(None), ii, jj)
+        self._inj_nb = (np.stack([ii, ii + 2, ii + 1, ii + 1]),
+                        np.stack([jj + 1, jj + 1, jj, jj + 2]))
+        self.dirty = True
+
+    def set_radii(self, r_vec):
+        """Throat radii from the node vector of edge radii (exchanges ghosts)."""
+        cfg = self.cfg
+        corners = self.lat.node_corners(self.lat.node_ghosts(r_vec))
+        self.r = Lattice.pore_throats(corners)
+        self.Pc = entry_pressure(self.r, cfg.sigma, cfg.theta)
+        s_c = Lattice.center(self.s_f)[None]
+        s_n = np.where(self.lat.has_nb, Lattice.neighbours(self.s_f), s_c)
+        mu = effective_viscosity(s_c, s_n, cfg.mu_in, cfg.mu_def)
+        self.g = conductance(self.r, mu, 2.0 * cfg.a)
+        self.dirty = True
+
+    def set_active(self, active):
+        """A new set of flowing menisci (the matrix is assembled again at the next use)."""
+        self.active = active
+        self.dirty = True
+
+    # ------------------------------------------------------------------ the linear problem
+    def assemble(self):
+        """Matrix and the two right-hand sides of ``phi`` (unit ``P_inj``) and ``psi``."""
+        # Scaled by g_ref: entries O(1) keep factorizations clear of their zero-pivot test.
+        g, kc, kn = self.g / self.g_ref, self.kc[0], self.kn
+        cond = self.plain | self.outlet | (self.meniscus & self.active)
+        free = self.free_row
+        gc = np.where(cond & free[None], g, 0.0)
+        diag = np.where(free, gc.sum(axis=0), 1.0)
+        off = np.where(self.nb_free, -gc, 0.0)
+        self._stencil.set_values(np.concatenate([diag[None], off]).reshape(5, -1, order="F").T)
+
+        to_inj = np.where(kn == HELD_INJ, gc, 0.0).sum(axis=0)
+        rhs_phi = np.where(free, to_inj, 1.0 * (kc == HELD_INJ))
+        # A flowing meniscus is a plain throat (in the matrix) with its source on the
+        # right-hand side, signed towards the pore it fills; a stuck one carries 0.
+        flowing = self.meniscus & self.active
+        sign = np.where(self.inv_c, 1.0, -1.0)
+        src = np.where(flowing & free[None], sign * meniscus_source(g, self.Pc), 0.0).sum(axis=0)
+        rhs_psi = np.where(free, src, np.where(kc == TRAPPED, self.p_trapped, 0.0))
+        nx, ny = self.lat.nx, self.lat.ny
+        grid_view(self.b_phi.getArray(), 1, nx, ny)[...] = rhs_phi
+        grid_view(self.b_psi.getArray(), 1, nx, ny)[...] = rhs_psi
+        self.dirty = False
+
+    # ------------------------------------------------------------------ from a solution
+    def across(self, f):
+        """Difference of a pore frame across every throat, from the invaded side."""
+        d = Lattice.center(f)[None] - Lattice.neighbours(f)
+        return np.where(self.inv_c, d, -d)
+
+    def n_flowing(self):
+        """Flowing menisci, counted once on their invaded side whichever rank owns them."""
+        return self.lat.mpi.allreduce(int(np.count_nonzero(self.active & self.inv_c)))
+
+    def flow(self, phi_f, psi_f):
+        """``(Q1, Qpsi)``: flow out of the pores held at ``P_inj`` for unit and zero ``P_inj``.
+
+        Evaluated on the throats of those pores only (see :meth:`set_state`).
+        """
+        sel = self._inj
+        men = self.meniscus[sel]
+        cond = self.plain[sel] | self.outlet[sel] | (men & self.active[sel])
+        m = cond & (self.kn[sel] != HELD_INJ)
+        has = self.lat.has_nb[sel]
+        g_all = self.g[sel]
+        g = np.where(m, g_all, 0.0)
+        phi_n = np.where(has, phi_f[self._inj_nb], 0.0)
+        psi_n = np.where(has, psi_f[self._inj_nb], 0.0)
+        q1 = np.sum(g * (1.0 - phi_n))
+        # The flowing menisci's capillary part does not scale with P_inj.
+        flowing = m & men
+        qpsi = np.sum(g * (-psi_n)) - np.sum(np.where(flowing,
+                                                      meniscus_source(g_all, self.Pc[sel]),
+                                                      0.0))
+        return self.lat.mpi.allreduce(np.array([q1, qpsi])).tolist()
+
+    def seal_pressure(self, phi_f, psi_f):
+        """Injection pressure at which the weakest meniscus of a sealed cluster gives way."""
+        # meniscus_drive(P dphi + dpsi, Pc) = 0 solved for P, meniscus by meniscus.
+        dphi, dpsi = self.across(phi_f), self.across(psi_f)
+        ok = self.meniscus & (dphi > 0)
+        crit = np.where(ok, (self.Pc - dpsi) / np.where(ok, dphi, 1.0), np.inf)
+        best = self.lat.mpi.allreduce(float(crit.min()) if crit.size else np.inf, op=MPI.MIN)
+        if not np.isfinite(best):
+            raise PhysicsError("the invaded cluster is sealed and no meniscus can move "
+                               "(no path to the outlet)")
+        if best > 0:
+            return (1.0 + SEAL_BUMP) * best
+        # No capillary barrier (sigma = 0): any pressure above the critical one will do.
+        return best + self.cfg.q / self.g_ref
+
+    def result(self, P, phi_f, psi_f, n_active, counts):
+        """The :class:`PressureResult` of ``p = P phi + psi``: pressures, the flux into every
+        filling pore, the outflow and the invading fluid's mean velocity (for ``Ca``).
+
+        ``counts`` is ``(ksp_its, solves, newton_its, set_its)`` of the solve.
+        """
+        c, n = Lattice.center, Lattice.neighbours
+        p_f = P * phi_f + psi_f
+        p = c(p_f).copy()
+        dp = p[None] - n(p_f)  # from this pore to its neighbour
+        flowing = self.meniscus & self.active
+        # Flux from the invaded side into the other, per meniscus; clipped inside the band.
+        with np.errstate(invalid="ignore"):
+            qm = np.where(flowing, meniscus_flux(self.g, np.where(self.inv_c, dp, -dp),
+                                                 self.Pc), 0.0)
+        fill = np.where(~self.inv_c[0] & (self.kc[0] != TRAPPED),
+                        np.where(self.inv_c, 0.0, qm).sum(axis=0), 0.0)
+        out_m = self.outlet & self.inv_c
+        outflow_local = float(np.sum(np.where(out_m, plain_flux(self.g, p[None]), 0.0)))
+        # Mean velocity of the invading fluid: plain invaded throats and flowing menisci.
+        if self.cfg.mu_in > 0:
+            carry = self.plain & self.inv_c
+            qp = np.where(carry, np.abs(plain_flux(self.g, np.where(carry, dp, 0.0))), 0.0)
+        else:
+            qp = np.zeros_like(qm)  # an inviscid cluster has no resolved internal flux
+        qa = qm + qp
+        v = qa / (np.pi * self.r**2)
+        outflow, v_num, v_den = self.lat.mpi.allreduce(
+            np.array([outflow_local, float(np.sum(qa * v)), float(np.sum(qa))])).tolist()
+        ksp_its, solves, newton_its, set_its = counts
+        return PressureResult(
+            P_inj=P, p=p, fill_flux=fill, outflow=outflow, n_active=n_active,
+            ksp_its=ksp_its, solves=solves, newton_its=newton_its, set_its=set_its,
+            v_num=v_num, v_den=v_den)
+
+    def destroy(self):
+        """Free the PETSc objects."""
+        for obj in (self.A, self.b_phi, self.b_psi):
+            obj.destroy()
+
+
+__all__ = ["FREE", "FREE_INVADED", "HELD_INJ", "HELD_ZERO", "TRAPPED", "PressureProblem",
+           "PressureResult", "SEAL_BUMP"]

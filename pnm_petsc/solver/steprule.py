@@ -1,0 +1,167 @@
+"""How time advances (MODEL.md section 8): the one module to open to change it.
+
+The event-driven step **(choice)** ends when the ``fill_batch``-th filling pore is full, or
+(with ``fill_tol = eps > 0``) at the last fill time within ``(1 + eps)`` of the first
+(docs/model-notes.md, note 11), capped by ``dt_max`` and the stop target. Pores that fill
+get ``s = 1``; the volume they would overshoot goes to the other filling pores pro rata
+(note 3), so that ``sum s Vp + V_out = q t`` to round-off. The fluxes are first projected
+onto the rate: the pressure solve makes them sum to ``q`` only to its tolerance (note 2).
+Fill times within :data:`FILL_TIE` of the step's count as simultaneous (note 1). The stop
+rule (``stop``, ``max_steps``) is here too: the time to the stop target caps a step.
+"""
+
+import warnings
+
+import numpy as np
+from mpi4py import MPI
+
+from ..model.errors import PhysicsError
+from . import messages
+
+#: Fill times within this relative distance of the step's count as simultaneous (ties of
+#: symmetric or homogeneous networks fill together, whatever the rank count).
+FILL_TIE = 1e-9
+#: Rounds of overshoot placement before it is declared unsettled (each completes pores).
+PLACE_ROUNDS = 64
+
+
+class StepRule:
+    """The event-driven step of MODEL.md section 8, with the window of ``fill_tol``.
+
+    Parameters
+    ----------
+    cfg : Config
+        ``fill_batch``, ``fill_tol``, ``dt_max``, ``stop``, ``max_steps``, ``q``, ``Vp``.
+    mpi : mpi4py communicator
+        Every decision is a global reduction: every rank ends a step at the same time.
+    """
+
+    def __init__(self, cfg, mpi):
+        self.cfg, self.mpi = cfg, mpi
+        per_step = cfg.dt_max * cfg.q / cfg.Vp
+        if cfg.fill_batch > max(1.0, per_step) and mpi.rank == 0:
+            warnings.warn(messages.batch_held_back(cfg, per_step), stacklevel=3)
+
+    def _sum(self, x):
+        return self.mpi.allreduce(float(x))
+
+    # ------------------------------------------------------------------ the step
+    def fill(self, s, res, t, step):
+        """Advance the saturations ``s`` by one step under the fluxes of a pressure solve.
+
+        Parameters
+        ----------
+        s : ndarray
+            Owned saturations before the step.
+        res : PressureResult
+            The step's coupled pressure solve: the invading-fluid flux into every owned
+            pore (``fill_flux``, m^3/s) and out through the outlet (``outflow``), as solved.
+        t : float
+            Time at the start of the step.
+        step : int
+            Steps done (for messages).
+
+        Returns
+        -------
+        s : ndarray
+            Saturations after the step (the pores that filled at exactly 1).
+        dt : float
+            The step.
+        outflow : float
+            The outflow projected onto the rate.
+        full : ndarray of bool
+            Pores full at the end of the step.
+        flux_error : float
+            ``|sum F + outflow - q| / q`` before the projection.
+        """
+        cfg = self.cfg
+        Vp, q = cfg.Vp, cfg.q
+        F, outflow = res.fill_flux, res.outflow
+        total = self._sum(F.sum()) + outflow
+        flux_error = abs(total - q) / q
+        if total <= 0.0:
+            raise PhysicsError(messages.rate_unresolved(step, q, res.P_inj))
+        # Project the solver's round-off out of the fluxes so that volume balances exactly.
+        scale = q / total if total > 0 else 1.0
+        F = F * scale
+        outflow = outflow * scale
+        filling = F > 0
+        with np.errstate(divide="ignore"):
+            tau = np.where(filling, (1.0 - s) * Vp / np.where(filling, F, 1.0), np.inf)
+        dt_fill = self._fill_dt(tau)
+        dt = min(dt_fill, cfg.dt_max, self.stop_dt(t))
+        if not np.isfinite(dt) or dt <= 0:
+            raise PhysicsError(f"step {step}: no time step possible (dt = {dt})")
+        s = s + F * dt / Vp
+        full = filling & (tau <= dt * (1.0 + FILL_TIE))
+        dt = self._place_excess(s, full, filling, F, dt)
+        return s, dt, outflow, full, flux_error
+
+    def _kth_smallest(self, tau, k):
+        if k == 1:
+            return self.mpi.allreduce(float(tau.min(initial=np.inf)), op=MPI.MIN)
+        local = np.sort(tau.ravel())[:k] if tau.size else np.empty(0)
+        everything = np.sort(np.concatenate(self.mpi.allgather(local)))
+        everything = everything[np.isfinite(everything)]
+        return float(everything[min(k, everything.size) - 1]) if everything.size else np.inf
+
+    def _fill_dt(self, tau):
+        """End of the step: the ``fill_batch``-th fill time, or the last one within the
+        window ``(1 + fill_tol) tau_min`` of the first, whichever is later (note 11).
+
+        Both come from global reductions, so every rank ends the step at the same time.
+        """
+        dt = self._kth_smallest(tau, self.cfg.fill_batch)
+        tol = self.cfg.fill_tol
+        if tol > 0.0 and np.isfinite(dt):
+            first = dt if self.cfg.fill_batch == 1 else self._kth_smallest(tau, 1)
+            inside = tau[tau <= first * (1.0 + tol)]
+            last = self.mpi.allreduce(float(inside.max(initial=first)), op=MPI.MAX)
+            dt = max(dt, last)
+        return dt
+
+    def _place_excess(self, s, full, filling, F, dt):
+        """Set filled pores to ``s = 1`` and give the volume they over- or undershoot to the
+        other filling pores pro rata to their inflow; returns the (possibly trimmed) ``dt``.
+        """
+        Vp = self.cfg.Vp
+        for _ in range(PLACE_ROUNDS):
+            excess = self._sum(((s - 1.0) * Vp)[full].sum())
+            s[full] = 1.0
+            others = filling & ~full
+            W = self._sum(F[others].sum())
+            if W <= 0.0:
+                # Every filling pore is full: end the step when the last one is. (With no
+                # filling pore at all, the outlet takes the whole flow: nothing to place.)
+                inflow = self._sum(F[filling].sum())
+                return dt - excess / inflow if inflow > 0 else dt
+            s[others] += excess * F[others] / (W * Vp)
+            over = others & (s >= 1.0)
+            if not self.mpi.allreduce(bool(over.any()), op=MPI.LOR):
+                return dt
+            full |= over
+        raise PhysicsError("overshoot redistribution did not settle")
+
+    # ------------------------------------------------------------------ the stop rule
+    def stop_dt(self, t):
+        """Time left to the stop target (``inf`` for ``stop = percolation``)."""
+        cfg = self.cfg
+        if cfg.stop_kind == "pv":
+            return cfg.stop_value * cfg.n_pores * cfg.Vp / cfg.q - t
+        if cfg.stop_kind == "time":
+            return cfg.stop_value - t
+        return np.inf
+
+    def done(self, step, t, percolated):
+        """Has the run reached its stop condition?"""
+        cfg = self.cfg
+        if cfg.max_steps and step >= cfg.max_steps:
+            return True
+        if percolated and (cfg.stop_kind == "percolation" or cfg.mu_in == 0):
+            return True
+        if cfg.stop_kind in ("pv", "time"):
+            return self.stop_dt(t) <= 1e-12 * max(t, 1e-300)
+        return False
+
+
+__all__ = ["FILL_TIE", "StepRule"]
