@@ -25,14 +25,14 @@ ROOT = Path(__file__).resolve().parents[1]
 #: (attribute path from the Simulation, method, timer key): wrapped when present.
 WRAPPED = (
     ("pressure", "solve", "pressure_solve"),
-    ("pressure", "_assemble", "pressure_assemble"),  # assembly alone (newer pressure.py)
-    ("pressure", "_assemble_and_solve", "pressure_assemble_and_solve"),  # with the KSPSolves
+    ("pressure.problem", "assemble", "pressure_assemble"),
+    ("pressure.problem", "assemble_rate", "pressure_assemble"),
     ("pressure", "set_state", "pressure_set_state"),
     ("pressure", "set_radii", "pressure_set_radii"),
-    ("mech", "set_pressure", "mech_set_pressure"),
-    ("mech", "radii", "mech_radii"),
-    ("", "update_trapping", "trapping"),
-    ("", "_record", "record"),
+    ("solid.problem", "set_pressure", "mech_set_pressure"),
+    ("solid", "radii", "mech_radii"),
+    ("state", "update_trapping", "trapping"),
+    ("record", "add", "record"),
 )
 
 
@@ -86,11 +86,13 @@ def wrap_methods(sim, timers, mech_stage):
         present.append(key)
 
     for path, name, key in WRAPPED:
-        obj = getattr(sim, path) if path else sim
+        obj = sim
+        for part in filter(None, path.split(".")):
+            obj = getattr(obj, part, None)
         if obj is not None and callable(getattr(obj, name, None)):
             timed(obj, name, key)
-    if sim.mech is not None:
-        timed(sim.mech, "solve", "mech_solve", stage=mech_stage)
+    if sim.solid is not None:
+        timed(sim.solid, "solve", "mech_solve", stage=mech_stage)
     return present
 
 
@@ -126,6 +128,14 @@ def split(total, ev, timers):
     return out
 
 
+def _matrix_copy(sim):
+    """The pressure matrix and a right-hand side of it (``b_phi``, or with the
+    rate-controlled matrix, whose ``b_phi`` is 0, ``b_psi``), copied, and the step."""
+    pr = sim.pressure.problem
+    b = pr.b_phi if pr.b_phi.norm() > 0 else pr.b_psi
+    return pr.A.duplicate(copy=True), b.copy(), sim.step
+
+
 def stats(x):
     """Median, p10, p90, mean, min, max of a sample."""
     x = np.asarray(x, dtype=float)
@@ -147,7 +157,9 @@ def output_timing(sim, mpi, writer_cls):
         t1 = time.perf_counter()
         w.snapshot(sim, "bench")
         t2 = time.perf_counter()
-        w.finish(sim, sim.summary())
+        from pnm_petsc.solver.driver import RunDriver
+
+        w.finish(RunDriver(sim), sim.summary())
         t3 = time.perf_counter()
         return {"open_s": t1 - t0, "snapshot_s": t2 - t1, "finish_s": t3 - t2}
     finally:
@@ -200,7 +212,7 @@ def main(argv=None):
         sim.advance()
         times.append(time.perf_counter() - a)
         if sim.step == snap_step:
-            snap = (sim.pressure.A.duplicate(copy=True), sim.pressure.b_phi.copy(), sim.step)
+            snap = _matrix_copy(sim)
         elapsed = mpi.allreduce(time.perf_counter() - loop_start, op=MPI.MAX)
         if root and time.perf_counter() - last_print > args.progress:
             last_print = time.perf_counter()
@@ -238,7 +250,7 @@ def main(argv=None):
         mem_mb=dict(init=mem_init, loop=mem_loop),
     )
     if snap is None:
-        snap = (sim.pressure.A.duplicate(copy=True), sim.pressure.b_phi.copy(), sim.step)
+        snap = _matrix_copy(sim)
     if not args.no_standalone:
         A, b, k = snap
         rows = pt.standalone_solves(A, b, sim.pressure.ksp, mpi, direct=not args.no_direct)

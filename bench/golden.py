@@ -21,6 +21,7 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
+import h5py  # noqa: E402
 from helpers import VOLATILE, runfile_diff  # noqa: E402  (the tests' exact comparison)
 
 ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
@@ -88,8 +89,17 @@ def signal_hook(cmd, step):
 
 
 def compare(a, b):
-    """Keys whose values differ (or exist on one side only) between run files a and b."""
-    return runfile_diff(a, b, VOLATILE)
+    """Keys whose values differ (or exist on one side only) between run files a and b,
+    but for configuration keys and summary measures added since the goldens were frozen
+    (``/config`` and ``/summary`` attributes the new file has and the golden has not)."""
+    with h5py.File(b, "r") as f:
+        known = {g: set(f[g].attrs) for g in ("config", "summary")}
+
+    def added(k):
+        group, _, name = k.partition("@")
+        return group in known and name not in known[group]
+
+    return [k for k in runfile_diff(a, b, VOLATILE) if not added(k)]
 
 
 def main(argv):

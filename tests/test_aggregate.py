@@ -9,6 +9,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 
@@ -17,6 +18,7 @@ import pytest
 
 from pnm_petsc.post.aggregate import (
     LOG_SPAN,
+    OPTIONAL,
     QUANTITIES,
     aggregate_main,
     aggregate_rows,
@@ -29,9 +31,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWEPT = ("lam",)
 HEADER = ["run_id", "point", "realization", "seed", *SWEPT, "status", "error", "steps", "S_p",
           "P_p", "P_avg", "P_std", "u_max", "n_open_max", "Ca", "Fs_Fsk", "Fc_Fsk", "wall_s",
-          "file"]
+          "file", *OPTIONAL]
 SUMMARY_COLS = ["steps", "S_p", "P_p", "P_avg", "P_std", "u_max", "n_open_max", "Ca", "Fs_Fsk",
-                "Fc_Fsk", "wall_s"]
+                "Fc_Fsk", "wall_s", *OPTIONAL]
+#: The index a study wrote before the per-run measures (2026-12-21).
+OLD_HEADER = [c for c in HEADER if c not in OPTIONAL]
 LAMS = (0.1, 0.3, 0.6)
 REALIZATIONS = 3
 # (point, realization) -> status that is not "complete" (no run file is made for these)
@@ -242,7 +246,9 @@ def test_aggregate_study_directory(study, tmp_path, capsys):
     assert aggregate_main([directory, "-o", out]) == 0
     text = capsys.readouterr().out
     # Markdown table: header, separator, one line per lam
-    table = [ln for ln in text.splitlines() if ln.startswith("|")]
+    lines = text.splitlines()
+    first = lines.index(next(ln for ln in lines if ln.startswith("|")))
+    table = [ln for ln in lines[first:first + 2 + len(LAMS) + 1] if ln.startswith("|")]
     assert table[0].startswith("| lam | runs | complete | failed | missing | S_p |")
     assert len(table) == 2 + len(LAMS)
     assert "7 complete, 1 failed, 0 checkpoint, 1 pending" in text
@@ -262,14 +268,21 @@ def test_aggregate_study_directory(study, tmp_path, capsys):
             for f in files:
                 with RunFile(os.path.join(directory, "runs", f)) as run:
                     vals.append(float(run.summary[q]))
+            vals = [v for v in vals if math.isfinite(v)]  # undefined (no burst): left out
+            assert int(g[f"{q}_n"]) == len(vals)
+            if not vals:
+                continue
             n, mean, std, sem = _by_hand(vals)
-            assert int(g[f"{q}_n"]) == n
             assert float(g[f"{q}_mean"]) == pytest.approx(mean, rel=1e-12, abs=1e-300)
             assert float(g[f"{q}_std"]) == pytest.approx(std, rel=1e-9, abs=1e-300)
             assert float(g[f"{q}_sem"]) == pytest.approx(sem, rel=1e-9, abs=1e-300)
     # S_p differs between realizations (disorder): a real spread
     assert all(float(g["S_p_std"]) > 0 for g in agg)
-    for name in ["aggregate.png", *(f"aggregate-{q}.png" for q in QUANTITIES)]:
+    drawn = [q for q in QUANTITIES if any(int(g[f"{q}_n"]) for g in agg)]
+    assert set(QUANTITIES) - set(drawn) <= set(OPTIONAL)
+    assert not os.path.exists(os.path.join(out, "aggregate-haines_pores_mean.png")) or \
+        "haines_pores_mean" in drawn
+    for name in ["aggregate.png", *(f"aggregate-{q}.png" for q in drawn)]:
         path = os.path.join(out, name)
         with open(path, "rb") as fh:
             assert fh.read(8) == b"\x89PNG\r\n\x1a\n", name
@@ -290,6 +303,64 @@ def test_aggregate_defaults_to_the_study_directory(study, tmp_path):
     agg = _read_csv(str(copy / "aggregate.csv"))
     assert [g["n_missing"] for g in agg] == ["0", "1", "0"]
     assert not list(copy.glob("*.png"))
+
+
+def test_aggregate_writes_the_disorder_statistics(study, tmp_path, capsys):
+    """Ensemble curves, bursts and their fits from the run files (docs/studies.md)."""
+    directory, _ = study
+    out = str(tmp_path / "agg")
+    assert aggregate_main([directory, "-o", out]) == 0
+    text = capsys.readouterr().out
+    assert "Burst sizes (pores per Haines jump), pooled per group" in text
+    ens = _read_csv(os.path.join(out, "ensemble.csv"))
+    groups = sorted({r["group"] for r in ens})
+    assert groups == [f"lam = {lam:g}" for lam in LAMS]
+    first = [r for r in ens if r["group"] == "lam = 0.1"]
+    assert first[0]["n"] == "3" and float(first[0]["PV"]) == 0.0
+    # the mean curve of P_inj against the runs' own series at one PV of the grid
+    pv = float(first[len(first) // 2]["PV"])
+    vals = []
+    for r in range(REALIZATIONS):
+        with RunFile(os.path.join(directory, "runs", f"p000_r{r:02d}.h5")) as run:
+            ts = run.timeseries
+            k = int(np.searchsorted(ts["PV"], pv, side="left"))
+            vals.append(ts["P_inj"][min(k, ts["PV"].size - 1)])
+    assert float(first[len(first) // 2]["P_inj_mean"]) == pytest.approx(np.mean(vals), rel=1e-12)
+    assert len(_read_csv(os.path.join(out, "bursts.csv"))) == len(LAMS)
+    for name in ("ensemble.png", "bursts.png", *(f"ensemble-lam=0.{d}.png" for d in (1, 3, 6))):
+        with open(os.path.join(out, name), "rb") as fh:
+            assert fh.read(8) == b"\x89PNG\r\n\x1a\n", name
+    assert not os.path.exists(os.path.join(out, "scaling.csv"))  # not grouped by Nx
+
+
+def test_identical_runs_have_a_zero_band(study, tmp_path):
+    directory, rows = study
+    copy = tmp_path / "same"
+    (copy / "runs").mkdir(parents=True)
+    same = [dict(r) for r in rows if r["status"] == "complete" and r["point"] == 0]
+    for r in same:  # three realizations that are one run
+        shutil.copyfile(os.path.join(directory, same[0]["file"]), copy / r["file"])
+        r.update({c: same[0][c] for c in SUMMARY_COLS})
+    write_index(str(copy), same)
+    assert aggregate_main([str(copy), "--no-plots"]) == 0
+    ens = _read_csv(str(copy / "ensemble.csv"))
+    assert len(ens) > 100
+    for row in ens:
+        for q in ("P_inj", "S", "u_max", "n_open"):
+            assert float(row[f"{q}_sem"]) == 0.0
+            assert float(row[f"{q}_q10"]) == float(row[f"{q}_q90"]) == float(row[f"{q}_mean"])
+
+
+def test_an_index_from_before_the_per_run_measures(study, tmp_path, capsys):
+    directory, rows = study
+    copy = tmp_path / "old"
+    copy.mkdir()
+    write_index(str(copy), rows, header=OLD_HEADER)
+    assert aggregate_main([str(copy), "--no-curves"]) == 0
+    text = capsys.readouterr().out
+    assert "D_mass" not in text and "Burst" not in text
+    assert not (copy / "aggregate-D_mass.png").exists()
+    assert (copy / "aggregate-S_p.png").exists()
 
 
 def test_by_chooses_one_key_of_several(tmp_path, capsys):

@@ -97,6 +97,9 @@ RESTARTS = {
     "a snap": (1, SNAP, "restart"),
     "mindlin contacts": (2, [*SMALL, "--set", "contact=mindlin"], "restart"),
     "the default window, from python": (1, [*SMALL[:-2], "--set", "Nx=20"], "resume"),
+    "the front rule, staggered": (2, [*SMALL[:-2], "--set", "step_rule=front", "--set",
+                                      "front_eps=0.003", "--set", "couple_lag=0.01"],
+                                  "restart"),
 }
 
 

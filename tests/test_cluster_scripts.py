@@ -276,8 +276,26 @@ def test_slurm_run_real_command_lines(fake):
 
 
 # ------------------------------------------------------------------ slurm-study.sh
+def test_slurm_study_isolated(fake):
+    """The default: one launcher process in the batch step, each run its own srun step."""
+    env = dict(PNM_STUDY="runs/studies/q.toml", PNM_OUT="out/q", PNM_RANKS_PER_RUN=2,
+               PNM_SRUN_OPTS="--mpi=pmix", PNM_RUN_TIME_LIMIT=900)
+    proc, calls = fake("slurm-study.sh", **env)
+    assert proc.returncode == 0, proc.stderr
+    assert _named(calls, "srun") == []
+    study, aggregate = _named(calls, "python-stub")
+    assert study == ["-m", "pnm_petsc", "study", "runs/studies/q.toml", "--ranks-per-run", "2",
+                     "--out", "out/q", "--launcher",
+                     "srun --ntasks={ranks} --exact --kill-on-bad-exit=1 --mpi=pmix",
+                     "--run-time-limit", "900"]
+    assert aggregate == ["-m", "pnm_petsc", "aggregate", "out/q"]
+    proc, calls = fake("slurm-study.sh", STUB_PYTHON_STUB_STATUS=4, **env)
+    assert proc.returncode == 4 and _named(calls, "scontrol") == REQUEUE
+
+
 def test_slurm_study(fake):
-    env = dict(PNM_STUDY="runs/studies/q.toml", PNM_OUT="out/q", PNM_RANKS_PER_RUN=2)
+    env = dict(PNM_STUDY="runs/studies/q.toml", PNM_OUT="out/q", PNM_RANKS_PER_RUN=2,
+               PNM_ISOLATE=0)
     proc, calls = fake("slurm-study.sh", **env)
     assert proc.returncode == 0, proc.stderr
     (srun,) = _named(calls, "srun")

@@ -25,7 +25,7 @@ from pnm_petsc.model.config import (
 ROOT = Path(__file__).resolve().parents[1]
 INTERVALS = ("[]", "[)", "()", "(]")
 NUMBER_KINDS = ("real", "int", "even")
-TEXT_KINDS = ("bool", "stop", "name", "precision", "contact")
+TEXT_KINDS = ("bool", "stop", "name", "precision", "contact", "steprule")
 
 
 def entries():
@@ -47,8 +47,9 @@ def help_rule(name):
 def test_fields_are_the_table_in_their_order():
     assert FIELDS == ["Nx", "Ny", "a", "D", "rbar", "h0", "lam", "seed", "contact", "E_star",
                       "E", "nu", "mu_f", "mu_in", "mu_def", "q", "sigma", "theta", "mechanics",
-                      "trapping", "fill_batch", "fill_tol", "dt_max", "stop", "couple_rtol",
-                      "couple_max_it", "couple_extrapolate", "couple_anderson", "couple_relax",
+                      "trapping", "fill_batch", "fill_tol", "step_rule", "front_eps", "dt_max",
+                      "stop", "couple_rtol", "couple_lag", "couple_max_it",
+                      "couple_extrapolate", "couple_anderson", "couple_relax",
                       "couple_newton", "haines_drop", "k_stab", "snapshot_pv",
                       "snapshot_precision", "max_steps", "checkpoint_every_s", "name"]
     # every init field is a key, and only keys carry a table entry

@@ -399,3 +399,21 @@ def test_trial_radii_reject_unphysical_displacements(soft_plain_and_anderson):
         sim.solid.radii(sim.radii.r0)
 
 
+
+
+# ---------------------------------------------------------------- the staggered coupling
+def test_the_staggered_coupling_keeps_a_steps_first_solid_solve_where_it_moves_little():
+    # couple_lag (docs/model-notes.md note 17): a step whose first solid solve moves the
+    # radii by less than couple_lag rbar ends there, the next starting from that solid;
+    # one pore a step it lands where the converged loop does, with fewer solves.
+    s_loop, sum_loop, ser_loop = run()
+    s_lag, sum_lag, ser_lag = run(couple_lag=0.01)
+    assert s_lag.coupler.lagged_steps == np.count_nonzero(ser_lag["coupling_its"] == 1) > 0
+    assert sum_lag["steps"] == sum_loop["steps"]
+    np.testing.assert_array_equal(s_lag.state.kind, s_loop.state.kind)
+    np.testing.assert_allclose(ser_lag["P_inj"], ser_loop["P_inj"], rtol=1e-2)
+    assert sum_lag["P_avg"] == pytest.approx(sum_loop["P_avg"], rel=1e-3)
+    assert ser_lag["snes_its"].sum() < 0.8 * ser_loop["snes_its"].sum()
+    # a solid too soft for that tolerance is coupled as before
+    s_soft, _, ser_soft = run(E_star=15e3, couple_lag=1e-4, max_steps=20, couple_anderson=10)
+    assert s_soft.coupler.lagged_steps == 0 and ser_soft["coupling_its"].min() > 1

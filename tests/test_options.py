@@ -7,6 +7,7 @@ from petsc4py import PETSc
 from pnm_petsc.solver.options import (
     DIRECT_MAX_PORES,
     SERIAL_DIRECT_MAX_PORES,
+    SOLID_REDUNDANT_MAX_PORES,
     LagBudget,
     OptionsScope,
     TemporaryOption,
@@ -80,6 +81,9 @@ def test_the_factor_choice_by_size_is_one_rule():
     assert factor_choice(DIRECT_MAX_PORES + 1, 1, SERIAL_DIRECT_MAX_PORES) == "serial"
     assert factor_choice(DIRECT_MAX_PORES + 1, 2, SERIAL_DIRECT_MAX_PORES) is None
     assert factor_choice(SERIAL_DIRECT_MAX_PORES + 1, 1, SERIAL_DIRECT_MAX_PORES) is None
+    # the axial solid's chains: a redundant ICC on several ranks up to 1024 x 1024
+    assert factor_choice(1024 * 1024, 2, parallel_max=SOLID_REDUNDANT_MAX_PORES) == "redundant"
+    assert factor_choice(1024 * 1025, 2, parallel_max=SOLID_REDUNDANT_MAX_PORES) is None
 
 
 def test_the_lag_budget_rebuilds_once_the_lost_iterations_add_up():

@@ -36,6 +36,16 @@ def _close(a, b, name):
                                err_msg=name)
 
 
+def _on_one_and_two_ranks(args, tmp_path):
+    """``_load`` of the run of ``args`` on 1 and on 2 ranks."""
+    out = []
+    for n in (1, 2):
+        path = tmp_path / f"n{n}.h5"
+        run_cli([*args, "--out", str(path)], np=n)
+        out.append(_load(path))
+    return out
+
+
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
     out = tmp_path_factory.mktemp("par") / "np1.h5"
@@ -57,8 +67,10 @@ def test_same_answer_on_more_ranks(serial, np_, tmp_path):
         _close(ts[k], ts1[k], k)
     for k in fields:
         _close(fields[k], fields1[k], k)
-    for k in ("S_p", "P_p", "P_avg", "Ca"):
-        assert summary[k] == pytest.approx(summary1[k], rel=1e-8)
+    for k in ("S_p", "P_p", "P_avg", "Ca", "D_mass", "trapped_fraction", "haines_dP_mean"):
+        assert summary[k] == pytest.approx(summary1[k], rel=1e-8), k
+    for k in ("M_p", "n_haines", "haines_pores_max", "open_clusters", "open_cluster_max"):
+        assert summary[k] == summary1[k], k
 
 
 @pytest.mark.mpi
@@ -95,12 +107,7 @@ def test_coupled_newton_gives_the_same_answer_on_one_and_two_ranks(tmp_path):
     args = ["run", "runs/cases/small.toml", "--set", "Nx=12", "--set", "Ny=10", "--set",
             "E_star=50e3", "--set", "couple_max_it=1", "--set", "max_steps=8", "--set",
             "snapshot_pv=0", "--set", "snapshot_precision=float64", "--progress", "0"]
-    out = {}
-    for n in (1, 2):
-        path = tmp_path / f"n{n}.h5"
-        run_cli([*args, "--out", str(path)], np=n)
-        out[n] = _load(path)
-    (ts1, f1, s1), (ts2, f2, s2) = out[1], out[2]
+    (ts1, f1, s1), (ts2, f2, s2) = _on_one_and_two_ranks(args, tmp_path)
     assert s1["couple_newton"] == s2["couple_newton"] == s1["steps"] == s2["steps"] >= 8
     np.testing.assert_array_equal(ts1["n_invaded"], ts2["n_invaded"])
     np.testing.assert_array_equal(f1["t_invaded"] > 0, f2["t_invaded"] > 0)
@@ -190,3 +197,21 @@ def test_in_place_values_on_two_ranks_equal_setvalues():
     m = re.search(r"max difference (\S+) shared (\w+)", proc.stdout)
     assert m, proc.stdout
     assert float(m.group(1)) <= 1e-14 and m.group(2) == "True"
+
+
+@pytest.mark.mpi
+def test_the_front_rule_and_the_staggered_coupling_are_the_same_on_two_ranks(tmp_path):
+    # The rules of issue #27 (docs/model-notes.md, note 17): rounds of fills on lagged
+    # fields with a local update, and steps that keep their first solid solve. Their
+    # decisions are global reductions, so 1 and 2 ranks take the same steps.
+    args = ["run", "runs/cases/A.toml", "--set", "Nx=24", "--set", "Ny=20", "--set", "seed=6",
+            "--set", "snapshot_pv=0.1", "--set", "snapshot_precision=float64",
+            "--set", "step_rule=front", "--set", "front_eps=0.003", "--set",
+            "couple_lag=0.01", "--progress", "0"]
+    (ts1, f1, s1), (ts2, f2, s2) = _on_one_and_two_ranks(args, tmp_path)
+    assert s1["steps"] == s2["steps"] and s1["percolated"]
+    for k in COMPARED:
+        _close(ts2[k], ts1[k], k)
+    for k in f1:
+        _close(f2[k], f1[k], k)
+    assert ts1["coupling_its"].min() == 1  # some steps kept their first solid solve

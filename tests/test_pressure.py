@@ -190,3 +190,31 @@ def test_no_path_and_no_meniscus_that_can_move_stops_with_a_message():
     sim.state.kind[sim.state.kind != HELD_INJ] = TRAPPED
     with pytest.raises(PhysicsError, match="sealed and no meniscus can move"):
         solve(sim)
+
+
+def test_the_local_update_balances_each_new_pore_by_the_flux_laws():
+    # The front rule's local update (docs/model-notes.md note 17): a pore invaded since the
+    # solve takes the pressure at which its own throats carry no net flow, the flux laws of
+    # MODEL.md section 3 with its neighbours' pressures given (recomputed pore by pore).
+    sim = make_sim(Nx=12, Ny=12, mechanics=False)
+    for _ in range(6):
+        sim.advance()
+    st, pr = sim.state, sim.pressure
+    pr.set_radii(sim.radii.vec)
+    res = pr.solve(st.P_inj, st.percolated)
+    st.p = res.p
+    # invade the filling pore that is nearest to full, as a round of the front rule does
+    nearest = np.unravel_index(np.argmax(np.where(res.fill_flux > 0, st.s, -1)), st.s.shape)
+    full = np.zeros_like(st.inlet)
+    full[nearest] = True
+    new = st.invade(full)
+    st.s[nearest] = 1.0
+    pr.set_state(st.kind, st.s, st.p_trapped)
+    lagged, error = pr.lagged(new)
+    p = lagged.p
+    net = net_fluxes(sim.cfg, p, st.s, st.invaded, st.trapped, sim.radii.r)
+    assert abs(net[nearest]) <= 1e-9 * sim.cfg.q
+    assert p[nearest] > res.p[nearest]  # it now belongs to the cluster: a higher pressure
+    others = ~new
+    np.testing.assert_array_equal(p[others], res.p[others])
+    assert error > 0  # its neighbours are out of balance now

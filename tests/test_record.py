@@ -39,7 +39,10 @@ def test_the_summary_averages_over_time_and_gives_the_dimensionless_numbers():
     for dt, P, V, S in ((1.0, 100.0, 1e-3, 0.1), (3.0, 200.0, 3e-3, 0.2)):
         rec.add(_row(dt=dt, P_inj=P, V=V, S=S, u_max=1e-5), 0, 0.0, 0.05)
     rec.mark_percolation(T_p=4.0, P_p=200.0, PV_p=0.3, step=2)
-    state = SimpleNamespace(percolated=True, step=2, t=4.0, pv=0.3)
+    I, J = np.meshgrid(np.arange(cfg.Nx), np.arange(cfg.Ny), indexing="ij")
+    lat = SimpleNamespace(I=I, J=J, mpi=SimpleNamespace(allreduce=lambda x: x))
+    state = SimpleNamespace(percolated=True, step=2, t=4.0, pv=0.3, lat=lat,
+                            t_invaded=np.full((cfg.Nx, cfg.Ny), np.inf))
     out = summary(cfg, rec, state, wall_s=1.5, ranks=2)
     assert out["P_avg"] == pytest.approx(175.0)  # (100 + 3 x 200) / 4
     assert out["P_std"] == pytest.approx(np.sqrt((75.0**2 + 3 * 25.0**2) / 4))
@@ -53,6 +56,38 @@ def test_the_summary_averages_over_time_and_gives_the_dimensionless_numbers():
     assert (out["S_p"], out["T_p"], out["P_p"], out["PV_p"]) == (0.2, 4.0, 200.0, 0.3)
     assert out["S_end"] == 0.2 and out["wall_s"] == 1.5 and out["ranks"] == 2
     assert summary(cfg.replace(sigma=0.0), rec, state, 0.0, 1)["Ca"] == np.inf
+    assert out["M_p"] == 0 and np.isnan(out["D_mass"]) and np.isnan(out["trapped_fraction"])
+    assert out["haines_pores_max"] == 0 and np.isnan(out["haines_pores_mean"])
+
+
+def test_the_summary_measures_the_whole_cluster_at_percolation():
+    """``D_mass``, ``M_p``, the bursts and the open-contact clusters of the summary against
+    the functions of post.cluster on the gathered fields (docs/studies.md)."""
+    from helpers import run_sim
+
+    from pnm_petsc.post.cluster import bursts, edge_clusters, fractal_dimension
+    from pnm_petsc.solver.gather import gather
+
+    sim, out, ser = run_sim(Nx=24, Ny=24, E_star=20e3, q=1e-10, seed=5)
+    try:
+        full = gather(sim, ("t_invaded", "open_x", "open_y"))
+        T_p, k = sim.record.percolation["T_p"], sim.record.percolation["step"]
+        mask = full["t_invaded"] <= T_p
+        assert out["M_p"] == np.count_nonzero(mask) == ser["n_invaded"][k - 1]
+        assert out["D_mass"] == fractal_dimension(mask)[0]
+        assert 1.0 < out["D_mass"] < 2.5  # 1.5-3 pore spacings on 24 x 24: lattice-bound
+        assert out["trapped_fraction"] == ser["n_trapped"][k - 1] / out["M_p"]
+        b = bursts(ser["P_inj"], ser["n_invaded"], sim.cfg.haines_drop)
+        assert b["pores"].size == out["n_haines"] > 0
+        closed = b["closed"]
+        assert 0 < closed.sum()
+        assert out["haines_pores_max"] == b["pores"][closed].max()
+        assert out["haines_dP_mean"] == pytest.approx(b["dP"][closed].mean(), rel=1e-12)
+        sizes = edge_clusters(full["open_x"], full["open_y"])
+        assert sizes.sum() == ser["n_open"][-1] > 0
+        assert (out["open_clusters"], out["open_cluster_max"]) == (sizes.size, sizes[0])
+    finally:
+        sim.destroy()
 
 
 @pytest.mark.unit

@@ -46,8 +46,8 @@ def _compare(a, b, rtol, skip=()):
             assert np.array_equal(fin, np.isfinite(x)), k
             scale = np.max(np.abs(y[fin])) if fin.any() else 1.0
             np.testing.assert_allclose(x[fin], y[fin], rtol=rtol, atol=rtol * scale, err_msg=k)
-        else:
-            assert np.array_equal(x, y), k
+        else:  # exactly, nan equal to nan (a summary measure undefined on both sides)
+            assert np.array_equal(x, y, equal_nan=x.dtype.kind in "fc"), k
 
 
 @pytest.fixture(scope="module")

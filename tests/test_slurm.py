@@ -10,8 +10,10 @@ never for fixed times, and compare the run files with uninterrupted runs dataset
 dataset, as ``tests/test_restart.py`` does.
 """
 
+import csv
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -312,13 +314,58 @@ def test_slurm_study_srun_farm_equals_the_mpiexec_farm(study, tmp_path):
     out = tmp_path / "srun"
     jobid = _sbatch("slurm-study.sh", tmp_path, opts=["--ntasks=2", "--nodes=1",
                                                       "--job-name=study", *LONG],
-                    PNM_STUDY=path, PNM_OUT=out, PNM_RANKS_PER_RUN=1)
+                    PNM_STUDY=path, PNM_OUT=out, PNM_RANKS_PER_RUN=1, PNM_ISOLATE=0)
     log = str(tmp_path / f"study-{jobid}.out")
     job = _wait_final(jobid, log)
     assert job["JobState"] == "COMPLETED" and job["NumTasks"] == "2", _read(log)
     assert "2 group(s) of 1" in _read(log)  # one farm over the job's 2 tasks
     assert (out / "aggregate.csv").is_file()
     _same_run(out / "study.h5", reference)
+
+
+def _rank_of_run(out, k):
+    """The pid of a rank of run ``k`` of the study writing to ``out`` (its srun step's
+    ``python ... study ... --only k``, not the srun client), or None."""
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/cmdline", "rb") as fh:
+                argv = fh.read().decode(errors="replace").split("\0")
+        except OSError:
+            continue
+        if ("--only" in argv and argv[argv.index("--only") + 1] == str(k)
+                and str(out) in argv and "srun" not in os.path.basename(argv[0])
+                and "pnm_petsc" in argv):
+            return int(d)
+    return None
+
+
+def test_slurm_study_isolated_a_killed_rank_fails_its_run_alone(tmp_path):
+    """The default of slurm-study.sh: each run its own srun step. kill -9 of one rank of a
+    2-rank run leaves that run failed and every other run complete, in one job."""
+    path = tmp_path / "iso.toml"
+    path.write_text(STUDY.replace('name = "slurm"', 'name = "iso"'))
+    out = tmp_path / "iso"
+    jobid = _sbatch("slurm-study.sh", tmp_path, opts=["--ntasks=2", "--nodes=1",
+                                                      "--job-name=iso", *LONG],
+                    PNM_STUDY=path, PNM_OUT=out, PNM_RANKS_PER_RUN=2)
+    log = str(tmp_path / f"iso-{jobid}.out")
+    partial = out / "runs" / "p000_r00.h5.partial"
+    _wait("run 0 in progress", START_S, partial.exists, log)
+    pid = _wait("a rank of run 0", START_S, lambda: _rank_of_run(out, 0), log)
+    os.kill(pid, signal.SIGKILL)
+    job = _wait_final(jobid, log)
+    text = _read(log)
+    assert job["JobState"] == "FAILED" and job["ExitCode"].startswith("3:"), text
+    with open(out / "index.csv") as fh:
+        rows = {r["run_id"]: r for r in csv.DictReader(fh)}
+    assert rows["p000_r00"]["status"] == "failed", text
+    assert "crashed: its job ended with" in rows["p000_r00"]["error"]
+    assert [r["status"] for k, r in sorted(rows.items()) if k != "p000_r00"] == \
+        ["complete"] * 3, text
+    assert "srun --ntasks=2 --exact" in (out / "runs" / "p000_r00.log").read_text()
+    assert (out / "aggregate.csv").is_file()
 
 
 def test_slurm_array_index_equals_the_mpiexec_farm(study, tmp_path):

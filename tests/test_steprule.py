@@ -223,3 +223,40 @@ def test_fill_batch_held_back_by_dt_max_warns():
     assert not warned(fill_batch=8)
     assert not warned(fill_batch=16, dt_max=1e3)
     assert not warned(fill_batch=1, dt_max=1e-4)  # a fine time resolution is a choice
+
+
+# ------------------------------------------------------------------ the front rule
+def test_the_front_rule_fills_many_steps_a_solve_and_keeps_the_volume():
+    # docs/model-notes.md note 17: rounds of the event rule on the lagged fields of one
+    # coupled solve; the volume balance is exact every step, trapping and percolation are
+    # found as with the event rule, and it needs fewer solves for the same run.
+    _, s_event, ser_event = run(Nx=24, Ny=24, seed=4, fill_tol=2.0)
+    sim, s_front, ser_front = run(Nx=24, Ny=24, seed=4, fill_tol=2.0, step_rule="front",
+                                  front_eps=0.01)
+    assert s_front["percolated"] and s_front["steps"] < s_event["steps"]
+    assert np.max(ser_front["volume_error"]) < 1e-12
+    np.testing.assert_allclose(ser_front["volume"], Q * ser_front["t"], rtol=1e-14)
+    assert np.max(np.diff(ser_front["n_invaded"])) > np.max(np.diff(ser_event["n_invaded"]))
+    assert s_front["S_p"] == pytest.approx(s_event["S_p"], abs=0.03)
+    assert s_front["P_avg"] == pytest.approx(s_event["P_avg"], rel=0.02)
+    # trapped pores are the enclosed ones, found again here from the final state
+    from pnm_petsc.solver.trapping import escaping
+
+    st = sim.state
+    non_inv = ~st.invaded
+    enclosed = non_inv & ~escaping(sim.lat, non_inv | st.trapped)
+    np.testing.assert_array_equal(st.trapped, enclosed & non_inv)
+
+
+def test_a_front_step_ends_once_the_lagged_fields_are_off_by_front_eps():
+    # A tolerance far below what one pore's local update leaves is the event rule's steps;
+    # a loose one fills much more a step.
+    _, s_event, _ = run(Nx=16, Ny=16, seed=1, fill_tol=2.0)
+    _, s_tight, _ = run(Nx=16, Ny=16, seed=1, fill_tol=2.0, step_rule="front",
+                        front_eps=1e-12)
+    _, s_loose, _ = run(Nx=16, Ny=16, seed=1, fill_tol=2.0, step_rule="front",
+                        front_eps=0.05)
+    assert s_tight["steps"] == s_event["steps"]
+    assert s_tight["S_p"] == pytest.approx(s_event["S_p"], rel=1e-8)  # (the next solve
+    # starts from the set of the lagged drives: the same fixed point, other round-off)
+    assert s_loose["steps"] < 0.5 * s_event["steps"]

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -201,3 +202,124 @@ def test_task_farm_refuses_groups_that_do_not_divide_the_ranks():
 
     with pytest.raises(ValueError, match="do not divide"):
         TaskFarm(MPI.COMM_WORLD, [], ranks_per_group=MPI.COMM_WORLD.size + 1)
+
+
+# ------------------------------------------------------------------ fault isolation
+LAUNCHED = """
+name = "iso"
+base = "small"
+realizations = 2
+study_seed = 4
+[set]
+Nx = {n}
+Ny = {n}
+snapshot_pv = 0
+[grid]
+lam = [0.3, 0.6]
+"""
+
+
+def _children(pid):
+    """Pids of the processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    stat = fh.read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d))
+    return out
+
+
+def _wait_for(cond, what, timeout=120):
+    """Until ``cond()`` is true (a condition, polled; ``timeout`` only bounds a bug)."""
+    import time
+
+    t0 = time.monotonic()
+    while not cond():
+        assert time.monotonic() - t0 < timeout, f"gave up waiting for {what}"
+        time.sleep(0.05)
+
+
+def _rank_of(line, out, run_id):
+    """A rank of the job announced by a launcher line ``<run_id> started (pid N)``, once
+    its run file is open (the run is on its way)."""
+    pid = int(line.rsplit("pid ", 1)[1].rstrip(")\n"))
+    _wait_for(lambda: os.path.exists(os.path.join(out, "runs", f"{run_id}.h5.partial")),
+              f"{run_id} to start")
+    ranks = _children(pid)
+    assert ranks, f"no rank of {run_id}"
+    return ranks[0]
+
+
+@pytest.mark.mpi
+def test_a_killed_rank_and_a_hung_one_fail_only_their_runs(tmp_path):
+    """Two 2-rank runs at a time, each its own mpiexec: kill -9 a rank of the first, stop a
+    rank of the second (its partner then waits in a collective for ever); both fail alone,
+    the second at the per-run time limit, and the other runs complete."""
+    import signal
+
+    path = tmp_path / "iso.toml"
+    path.write_text(LAUNCHED.format(n=40))
+    out = str(tmp_path / "out")
+    env = dict(os.environ, **MPI_ENV)
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    proc = subprocess.Popen([sys.executable, "-m", "pnm_petsc", "study", str(path), "--out", out,
+                             "--launcher", "mpiexec", "--ranks-per-run", "2", "--jobs", "2",
+                             "--run-time-limit", "60"], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith("p000_r00 started"):
+            os.kill(_rank_of(line, out, "p000_r00"), signal.SIGKILL)
+        elif line.startswith("p000_r01 started"):
+            os.kill(_rank_of(line, out, "p000_r01"), signal.SIGSTOP)
+    _, err = proc.communicate(timeout=300)
+    text = "".join(lines)
+    assert proc.returncode == 3, text + err
+    rows = {r["run_id"]: r for r in _index(out)}
+    assert rows["p000_r00"]["status"] == "failed"
+    assert "crashed: its job ended with" in rows["p000_r00"]["error"]
+    assert rows["p000_r01"]["status"] == "failed"
+    assert "past the per-run time limit of 60 s" in rows["p000_r01"]["error"]
+    assert [rows[k]["status"] for k in ("p001_r00", "p001_r01")] == ["complete"] * 2
+    assert "4 of 4 runs to do" in text
+    with open(os.path.join(out, "runs", "p000_r00.log")) as fh:
+        assert "--only 0" in fh.read()
+    # A rerun skips the failed runs as the farm does.
+    again = subprocess.run(proc.args, cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=120)
+    assert again.returncode == 3 and "0 of 4 runs to do" in again.stdout
+
+
+def test_launcher_options_are_checked_before_anything_starts(tmp_path):
+    path = tmp_path / "iso.toml"
+    path.write_text(LAUNCHED.format(n=10))
+    for args, word in ((["--launcher", "qsub"], "--launcher must be one of mpiexec, srun"),
+                       (["--launcher", "mpiexec", "--jobs", "0"], "--jobs must be >= 1"),
+                       (["--launcher", "mpiexec", "--run-time-limit", "-1"],
+                        "--run-time-limit must be >= 0"),
+                       (["--launcher", "mpiexec", "--only", "1"], "--only runs one")):
+        proc = run_cli(["study", str(path), "--out", str(tmp_path / "o"), *args], check=False)
+        assert proc.returncode == 2 and word in proc.stderr, proc.stderr
+        assert not (tmp_path / "o").exists()
+
+
+def test_same_keys_follow_a_swept_one(tmp_path):
+    path = tmp_path / "same.toml"
+    path.write_text(LAUNCHED.format(n=10).replace("lam = [0.3, 0.6]", "Nx = [8, 12]")
+                    .replace("Nx = 10\nNy = 10\n", "") + '[same]\nNy = "Nx"\n')
+    study = load_study(str(path))
+    assert [(r.cfg.Nx, r.cfg.Ny) for r in study.runs] == [(8, 8), (8, 8), (12, 12), (12, 12)]
+    assert study.keys == ["Nx"]
+    for same, word in (('Ny = "lam"', "not a swept key of [grid]"),
+                       ('Nx = "Nx"', "also in [grid] or [set]"),
+                       ('bogus = "Nx"', "not a configuration key")):
+        path.write_text(LAUNCHED.format(n=10).replace("lam = [0.3, 0.6]", "Nx = [8, 12]")
+                        .replace("Nx = 10\nNy = 10\n", "") + f"[same]\n{same}\n")
+        with pytest.raises(Exception, match=re.escape(word)):
+            load_study(str(path))

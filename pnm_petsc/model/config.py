@@ -29,6 +29,7 @@ except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
 __all__ = ["CASES_DIR", "CONTACT_LAWS", "DT_MAX_UNCAPPED", "FIELDS", "GROUPS", "MINDLIN_NU",
+           "STEP_RULES",
            "RESTART_KEYS", "Config", "ConfigError", "case_names", "describe_fields",
            "find_case", "load_case", "parse_override", "resolve", "toml_value"]
 
@@ -78,6 +79,10 @@ DT_MAX_UNCAPPED = 1e6
 #: ``nu`` is not given (K_t / K_n = 2 (1 - nu) / (2 - nu) = 6/7).
 CONTACT_LAWS = ("normal", "mindlin")
 MINDLIN_NU = 0.25
+#: Step rules (MODEL.md section 8; docs/model-notes.md, note 17): ``event``, a coupled
+#: pressure and solid solve for every step; ``front``, rounds of the event rule's fills on
+#: the lagged fields of one solve, until they need a correction above ``front_eps P_inj``.
+STEP_RULES = ("event", "front")
 _PRECISIONS = ("float32", "float64")
 _STOP_FORM = "'percolation', 'pv:X' or 'time:X' with X > 0 (pore volumes or seconds)"
 
@@ -92,6 +97,7 @@ _TEXT_KINDS = {
     "name": ("a non-empty string without path separators", "string"),
     "precision": (" or ".join(map(repr, _PRECISIONS)), "|".join(_PRECISIONS)),
     "contact": (" or ".join(map(repr, CONTACT_LAWS)), "|".join(CONTACT_LAWS)),
+    "steprule": (" or ".join(map(repr, STEP_RULES)), "|".join(STEP_RULES)),
 }
 #: The groups of keys, in the order --help lists them.
 _GROUP_NAMES = ("physics", "numerics", "run control")
@@ -194,8 +200,9 @@ def _check(n: str, v, r: dict):
         if not isinstance(v, str) or not v.strip() or any(c in v for c in "/\\\0"):
             raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
         return v
-    if kind in ("precision", "contact"):
-        allowed = _PRECISIONS if kind == "precision" else CONTACT_LAWS
+    if kind in ("precision", "contact", "steprule"):
+        allowed = {"precision": _PRECISIONS, "contact": CONTACT_LAWS,
+                   "steprule": STEP_RULES}[kind]
         if not isinstance(v, str) or v.strip().lower() not in allowed:
             raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
         return v.strip().lower()
@@ -363,6 +370,12 @@ class Config:
         "pores filling within (1 + fill_tol) x the first fill time share a step",
         group="numerics", shown=f"{FILL_TOL_STABLE:g} if mu_in >= mu_def, else 0 (one pore a step)",
         derive=lambda r: FILL_TOL_STABLE if r["mu_in"] >= r["mu_def"] > 0 else 0.0)
+    step_rule: str = _key("event", "steprule", None,
+                          "event: a global solve a step; front: many steps a solve",
+                          group="numerics")
+    front_eps: float = _key(3e-3, "real", (0, 1, "(]"),
+                            "front: solve again once the lagged pressures need a correction "
+                            "above front_eps P_inj", group="numerics")
     dt_max: float | None = _key(None, "real", _POSITIVE, "time-step cap (s)", group="numerics",
                                 shown="10 Vp/q",
                                 derive=lambda r: 10.0 * pore_volume(r["a"], r["D"]) / r["q"])
@@ -370,6 +383,10 @@ class Config:
                      restart=1)
     couple_rtol: float = _key(1e-6, "real", (0, 1, "()"),
                               "coupling tolerance on max |dr| / rbar", group="numerics")
+    couple_lag: float = _key(0.0, "real", (0, 1, "[)"),
+                             "accept a step's first solid solve if it moves the radii less "
+                             "than couple_lag rbar (staggered); 0: the converged loop",
+                             group="numerics")
     couple_max_it: int = _key(100, "int", (1, _INF, "[]"), "coupling iterations per step",
                               group="numerics", restart=5)
     couple_extrapolate: bool = _key(True, "bool", None,

@@ -9,8 +9,11 @@ error ``std / sqrt(n)``. Failed, checkpointed and pending runs do not count; the
 reported per group (``n_failed``, ``n_missing``; ``n_missing`` also counts realizations that
 ``DIR/study.h5`` announces but ``index.csv`` lacks). Writes ``OUTDIR/aggregate.csv``, one
 figure per quantity (``aggregate-<Q>.png``, error bars = standard error) and the 2 x 2 summary
-``aggregate.png``, and prints a Markdown table. No PETSc and no MPI: h5py for ``study.h5``
-only, matplotlib (Agg) for the figures.
+``aggregate.png``, and prints a Markdown table. Then, from the complete runs' files, the
+disorder statistics of :mod:`~pnm_petsc.post.disorder` (ensemble curves, bursts and their
+power-law fits, finite-size scaling with ``--by Nx``; ``--no-curves``: the index alone).
+No PETSc and no MPI: h5py for ``study.h5`` and the run files, matplotlib (Agg) for the
+figures.
 
 >>> from pnm_petsc.post.aggregate import aggregate_rows
 >>> rows = [{"lam": "0.1", "status": "complete", "S_p": "0.5"},
@@ -45,7 +48,18 @@ QUANTITIES = {
     "n_open_max": "-",
     "Ca": "-",
     "Fs_Fsk": "-",
+    # per-run measures of docs/studies.md "Per-run measures" (index.csv columns since
+    # 2026-12-21: optional, an older index has none of them)
+    "M_p": "pores",
+    "D_mass": "-",
+    "trapped_fraction": "-",
+    "n_haines": "-",
+    "haines_pores_mean": "pores",
+    "open_cluster_max": "contacts",
 }
+#: The quantities an older ``index.csv`` may lack.
+OPTIONAL = ("M_p", "D_mass", "trapped_fraction", "n_haines", "haines_pores_mean",
+            "open_cluster_max")
 #: Descriptions for the axis labels.
 _DESCRIPTION = {
     "S_p": "saturation at percolation",
@@ -55,6 +69,12 @@ _DESCRIPTION = {
     "n_open_max": "max open contacts",
     "Ca": "capillary number",
     "Fs_Fsk": "seepage / skeletal force",
+    "M_p": "pores invaded at percolation",
+    "D_mass": "mass-radius dimension at percolation",
+    "trapped_fraction": "trapped / invaded pores at percolation",
+    "n_haines": "Haines jumps",
+    "haines_pores_mean": "mean pores invaded per Haines jump",
+    "open_cluster_max": "largest cluster of open contacts",
 }
 #: The four quantities of the summary figure ``aggregate.png``.
 SUMMARY_QUANTITIES = ("S_p", "P_avg", "P_std", "u_max")
@@ -62,8 +82,8 @@ SUMMARY_QUANTITIES = ("S_p", "P_avg", "P_std", "u_max")
 #: ``index.csv`` columns that are not swept keys (README "Studies").
 FIXED_COLUMNS = ("run_id", "point", "realization", "seed", "status", "error", "steps", "S_p",
                  "P_p", "P_avg", "P_std", "u_max", "n_open_max", "Ca", "Fs_Fsk", "Fc_Fsk",
-                 "wall_s", "file")
-_REQUIRED = ("run_id", "point", "status", *QUANTITIES)
+                 "wall_s", "file", *OPTIONAL)
+_REQUIRED = ("run_id", "point", "status", *(q for q in QUANTITIES if q not in OPTIONAL))
 STATUSES = ("complete", "failed", "checkpoint", "pending")
 
 #: Units of the configuration keys a study is likely to sweep (x-axis labels).
@@ -218,7 +238,7 @@ def read_index(directory):
                     raise AggregateError(f"{path}: malformed CSV: line {line}: status "
                                          f"{status!r} is not one of {', '.join(STATUSES)}")
                 if status == "complete":
-                    for q in QUANTITIES:
+                    for q in (q for q in QUANTITIES if q in row):
                         try:
                             _number(row[q])
                         except ValueError:
@@ -428,9 +448,13 @@ def summary_figure(groups, x_key, title=None, path=None, dpi=150):
 
 
 # ------------------------------------------------------------------ the command
-def aggregate_study(directory, outdir=None, by=None, plots=True, dpi=150):
+def aggregate_study(directory, outdir=None, by=None, plots=True, dpi=150, curves=True):
     """Aggregate the study in ``directory``; returns a dict ``groups keys markdown files
-    counts``. Raises :class:`AggregateError` on bad input."""
+    counts``. Raises :class:`AggregateError` on bad input.
+
+    ``curves``: also the disorder statistics of the run files
+    (:func:`pnm_petsc.post.disorder.disorder_outputs`: ensemble curves, bursts, and with
+    ``by = "Nx"`` finite-size scaling)."""
     rows, swept = read_index(directory)
     if by is not None:
         if by not in swept and by != "point":
@@ -464,6 +488,8 @@ def aggregate_study(directory, outdir=None, by=None, plots=True, dpi=150):
         x_key = keys[0]
         try:
             for q in QUANTITIES:
+                if q in OPTIONAL and not any(g[f"{q}_n"] for g in groups):
+                    continue  # an index from before the per-run measures
                 p = os.path.join(outdir, f"aggregate-{q}.png")
                 quantity_figure(groups, q, x_key, title=title, path=p, dpi=dpi)
                 files.append(p)
@@ -475,7 +501,22 @@ def aggregate_study(directory, outdir=None, by=None, plots=True, dpi=150):
                                  f"Debian's python3-matplotlib); {files[0]} is written") from None
         except OSError as exc:
             raise AggregateError(f"{outdir}: cannot write ({exc.strerror or exc})") from None
-    return {"groups": groups, "keys": keys, "markdown": markdown_table(groups, keys),
+    present = [q for q in QUANTITIES if q not in OPTIONAL or any(g[f"{q}_n"] for g in groups)]
+    markdown = markdown_table(groups, keys, present)
+    if curves:
+        from .disorder import disorder_outputs
+
+        title = str(attrs.get("name") or os.path.basename(os.path.abspath(directory)))
+        try:
+            more, text = disorder_outputs(directory, rows, keys, outdir, title, plots, dpi)
+        except ImportError as exc:
+            raise AggregateError(f"cannot draw the figures: {exc} (install matplotlib, e.g. "
+                                 f"Debian's python3-matplotlib); {files[0]} is written") from None
+        except OSError as exc:
+            raise AggregateError(f"{outdir}: cannot write ({exc.strerror or exc})") from None
+        files += more
+        markdown += text
+    return {"groups": groups, "keys": keys, "markdown": markdown,
             "files": files, "counts": counts, "expected": expected}
 
 
@@ -491,12 +532,15 @@ def aggregate_main(argv):
     p.add_argument("--by", default=None, metavar="KEY",
                    help="group by this swept key only, pooling the others (default: by grid "
                         "point, i.e. every swept key; figures against the first one)")
-    p.add_argument("--no-plots", action="store_true", help="write aggregate.csv only")
+    p.add_argument("--no-plots", action="store_true", help="write the CSV files only")
+    p.add_argument("--no-curves", action="store_true",
+                   help="the index's summary values only: no run file is read (no ensemble "
+                        "curves, bursts or finite-size scaling)")
     p.add_argument("--dpi", type=int, default=150, help="figure resolution (default 150)")
     try:
         args = p.parse_args(list(argv))
         res = aggregate_study(args.directory, args.out, args.by, plots=not args.no_plots,
-                              dpi=args.dpi)
+                              dpi=args.dpi, curves=not args.no_curves)
     except HelpShown as exc:
         return exc.code
     except (AggregateError, UsageError) as exc:

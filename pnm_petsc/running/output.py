@@ -227,7 +227,7 @@ class RunWriter:
             shutil.copyfile(self.partial, self.ckpt_tmp)
         self.mpi.Barrier()
         self._open(self.ckpt_tmp)
-        self._results(driver, driver.sim.summary(), "checkpoint", "")
+        self._results(driver, driver.sim.summary(final=False), "checkpoint", "")
         self._close()
         if self.rank == 0:
             _fsync(self.ckpt_tmp)

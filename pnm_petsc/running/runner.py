@@ -88,7 +88,7 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
             if root and verbose:
                 print(f"{exc}\nresume with: {resume_command(out, mpi.size)}",
                       file=sys.stderr, flush=True)
-            return Outcome(EXIT_CHECKPOINTED, sim.summary(), str(exc), exc)
+            return Outcome(EXIT_CHECKPOINTED, sim.summary(final=False), str(exc), exc)
         except PnmError as exc:
             # Raised on every rank together (the solvers' decisions are collective).
             summary = sim.summary()

@@ -1,7 +1,8 @@
 """Parameter sweeps and disorder ensembles: ``python -m pnm_petsc study STUDY.toml``.
 
 A study file names a base case, overrides for every run (``[set]``), a grid of swept keys
-(``[grid]``, the Cartesian product of their lists) and a number of realizations; each run's
+(``[grid]``, the Cartesian product of their lists; ``[same]`` keys follow a swept one, e.g.
+``Ny = "Nx"``) and a number of realizations; each run's
 seed derives from ``study_seed``, the grid point and the realization. The farm splits
 ``COMM_WORLD`` into groups of ``--ranks-per-run`` ranks; group leaders take the next run
 from a shared counter (one-sided fetch-and-add on world rank 0, longest runs first:
@@ -26,9 +27,10 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
-STUDY_KEYS = ("name", "base", "realizations", "study_seed", "set", "grid")
+STUDY_KEYS = ("name", "base", "realizations", "study_seed", "set", "grid", "same")
 INDEX_NUMBERS = ("steps", "S_p", "P_p", "P_avg", "P_std", "u_max", "n_open_max", "Ca",
-                 "Fs_Fsk", "Fc_Fsk", "wall_s")
+                 "Fs_Fsk", "Fc_Fsk", "wall_s", "M_p", "D_mass", "trapped_fraction",
+                 "n_haines", "haines_pores_mean", "open_cluster_max")
 
 
 @dataclass
@@ -118,6 +120,17 @@ def load_study(path):
     for key in overrides:
         if key in ("seed", "name"):
             _fail(path, f"[set] may not set {key!r} (the study derives it)")
+    same = data.get("same", {})
+    if not isinstance(same, dict):
+        _fail(path, "[same] must be a table: key = \"swept key\"")
+    for key, src in same.items():
+        if key not in FIELDS or key in ("seed", "name"):
+            _fail(path, f"[same] key {key!r} is not a configuration key")
+        if src not in grid or src == "base":
+            _fail(path, f"[same] {key} = {src!r}: not a swept key of [grid] (swept: "
+                        f"{', '.join(k for k in grid if k != 'base') or 'none'})")
+        if key in grid or key in overrides:
+            _fail(path, f"[same] key {key!r} is also in [grid] or [set]")
     if "base" in grid and not isinstance(grid["base"], list):
         _fail(path, "grid key 'base' needs a list of case names")
     base = data.get("base")
@@ -133,7 +146,8 @@ def load_study(path):
         for r in range(realizations):
             seed = derive_seed(study_seed, p, r)
             run_id = f"p{p:03d}_r{r:02d}"
-            texts = [f"{k}={_toml(v)}" for k, v in {**overrides, **params}.items()
+            linked = {k: params[src] for k, src in same.items()}
+            texts = [f"{k}={_toml(v)}" for k, v in {**overrides, **params, **linked}.items()
                      if k != "base"]
             try:
                 cfg = resolve(case, [*texts, f"seed={seed}", f"name={run_id}"])
@@ -260,11 +274,18 @@ def farm(study, out_dir, ranks_per_run, write_index_files=True):
 
 def _record_crash(path, run, exc):
     """A run that died on an unexpected error in a one-rank group: note it in its file."""
-    import h5py
-
     from .runner import Outcome
 
     error = f"{type(exc).__name__}: {exc}"
+    _record_failure(path, run, error)
+    return Outcome(EXIT_RUN_FAILED, {}, error)
+
+
+def _record_failure(path, run, error):
+    """Mark run file ``path`` ``failed`` with ``error`` (a file with only that if the run
+    left none), so that the index records it and a rerun of the study skips it."""
+    import h5py
+
     partial = path + ".partial"
     try:
         with h5py.File(path if os.path.exists(path) else partial, "a") as f:
@@ -274,7 +295,6 @@ def _record_crash(path, run, exc):
     except OSError:
         pass  # the index still records it
     print(f"{run.run_id} crashed: {error}", file=sys.stderr, flush=True)
-    return Outcome(EXIT_RUN_FAILED, {}, error)
 
 
 def _aggregate(out_dir):
@@ -344,6 +364,30 @@ def write_index(study, out_dir, results):
 
 
 # ---------------------------------------------------------------------------- command line
+def _check_launcher(args):
+    """``--launcher`` and its options, before anything starts (ConfigError naming them)."""
+    from .launcher import LAUNCHERS, launcher_command
+
+    if args.only is not None:
+        raise ConfigError("--launcher", "--launcher runs every run; --only runs one")
+    if any(int(os.environ.get(v, "1") or 1) > 1 for v in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE")):
+        raise ConfigError("--launcher", "--launcher starts the MPI jobs itself: run it as one "
+                                        "process, not under mpiexec")
+    if args.launcher not in LAUNCHERS and "{ranks}" not in args.launcher:
+        raise ConfigError("--launcher", f"--launcher must be one of {', '.join(LAUNCHERS)} or "
+                                        f"a command template with {{ranks}}, got "
+                                        f"{args.launcher!r}")
+    try:
+        launcher_command(args.launcher, args.ranks_per_run)
+    except (ValueError, KeyError, IndexError) as exc:
+        raise ConfigError("--launcher", f"--launcher {args.launcher!r}: {exc}") from None
+    if args.jobs is not None and args.jobs < 1:
+        raise ConfigError("--jobs", f"--jobs must be >= 1, got {args.jobs}")
+    if not args.run_time_limit >= 0:
+        raise ConfigError("--run-time-limit", f"--run-time-limit must be >= 0 seconds, got "
+                                              f"{args.run_time_limit}")
+
+
 def study_main(argv):
     """``python -m pnm_petsc study STUDY.toml [--ranks-per-run R] [--out DIR] ...``."""
     from .entry import collective_main, rank_from_env, split_petsc_args
@@ -357,6 +401,17 @@ def study_main(argv):
     p.add_argument("--dry-run", action="store_true", help="print the run list and exit")
     p.add_argument("--only", type=int, default=None, metavar="K",
                    help="run only run K of the list (job arrays)")
+    p.add_argument("--launcher", default=None, metavar="L",
+                   help="fault isolation: start every run as its own MPI job by 'mpiexec', "
+                        "'srun' or a template such as 'mpirun -np {ranks}' (from one plain "
+                        "process, not under mpiexec); a run whose rank dies or hangs fails "
+                        "alone")
+    p.add_argument("--jobs", type=int, default=None, metavar="J",
+                   help="with --launcher: runs at a time (default: SLURM_NTASKS or the "
+                        "cores, over --ranks-per-run)")
+    p.add_argument("--run-time-limit", type=float, default=0.0, metavar="S",
+                   help="with --launcher: end a run after S seconds as hung (default 0: "
+                        "no limit)")
     args = p.parse_args(ours)
     root = rank_from_env() == 0
     try:
@@ -367,6 +422,8 @@ def study_main(argv):
         if args.only is not None and not 0 <= args.only < len(study.runs):
             raise ConfigError("--only", f"--only must be in [0, {len(study.runs)}), got "
                                         f"{args.only}")
+        if args.launcher is not None:
+            _check_launcher(args)
     except ConfigError as exc:
         if root:
             print(f"error: {exc}", file=sys.stderr)
@@ -380,6 +437,11 @@ def study_main(argv):
     if args.only is not None:
         study.runs = [study.runs[args.only]]
     out_dir = args.out or os.path.join("runs", "out", study.name)
+    if args.launcher is not None:
+        from .launcher import launch_study
+
+        return launch_study(study, out_dir, args.ranks_per_run, args.launcher, args.jobs,
+                            args.run_time_limit, petsc_args)
     # A job-array task writes its run file only: the plain command builds the index.
     return collective_main(lambda: farm(study, out_dir, args.ranks_per_run,
                                         write_index_files=args.only is None), petsc_args)

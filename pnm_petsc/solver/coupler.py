@@ -108,6 +108,7 @@ class Coupler:
         #: Over the coupler's life (a failed step included): mixed iterates the solid could
         #: not balance, and Anderson histories forgotten where contacts switched.
         self.unmixed = self.switch_resets = 0
+        self.lagged_steps = 0  # steps that kept the solid of the step before (couple_lag)
 
     # ------------------------------------------------------------------ the loop
     def couple(self, state):
@@ -187,6 +188,12 @@ class Coupler:
             float(np.max(np.abs(r_new - self.radii.r), initial=0.0)), op=MPI.MAX) / cfg.rbar
         self.radii.set(r_new)
         if loop.change < cfg.couple_rtol and not set_changed:
+            return _CONVERGED
+        if k == 1 and loop.change < cfg.couple_lag:
+            # The staggered step (couple_lag > 0, docs/model-notes.md note 17): the radii
+            # the pressure was solved on were within couple_lag rbar of the solid's answer
+            # to it; the next step starts from that answer.
+            self.lagged_steps += 1
             return _CONVERGED
         stuck = loop.change > OSCILLATING and k - loop.cut >= RELAX_EVERY
         if stuck and cfg.couple_newton and loop.omega <= RELAX_MIN:

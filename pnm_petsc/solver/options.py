@@ -29,8 +29,18 @@ DIRECT_MAX_PORES = 160 * 160
 #: tie (3.7 and 3.8 s), and GAMG needs less memory.
 SERIAL_DIRECT_MAX_PORES = 256 * 256
 
+#: The axial solid's Jacobian is a set of independent tridiagonal chains, which ICC factors
+#: exactly with no fill: on several ranks its redundant factor (the whole matrix on every
+#: rank, 36 bytes a node) solves in one CG iteration where block Jacobi, which cuts the
+#: chains at the ranks' borders, takes 10-13. Measured on 2 ranks (case A, 2026-12-21,
+#: load 1.6-2.0 of the run itself): 256 x 256 (fill_batch 64, 20 steps) 0.107 -> 0.081 s of
+#: solid a step, 67 -> 5.4 linear iterations; 1024 x 1024 (fill_batch 1024, 5 steps)
+#: 2.84 -> 2.22 s, 88 -> 8.2. Beyond this size the replicated factor's memory grows with
+#: the whole network on every rank.
+SOLID_REDUNDANT_MAX_PORES = 1024 * 1024
 
-def factor_choice(pores, ranks, serial_max=DIRECT_MAX_PORES):
+
+def factor_choice(pores, ranks, serial_max=DIRECT_MAX_PORES, parallel_max=DIRECT_MAX_PORES):
     """Whether a network of ``pores`` on ``ranks`` ranks solves with an exact factor.
 
     The one rule both physics and the coupled Newton follow (the measurements are at
@@ -45,6 +55,9 @@ def factor_choice(pores, ranks, serial_max=DIRECT_MAX_PORES):
     serial_max : int, optional
         The largest network factored on one rank (the pressure's is
         :data:`SERIAL_DIRECT_MAX_PORES`).
+    parallel_max : int, optional
+        The largest network factored redundantly on several ranks (the axial solid's is
+        :data:`SOLID_REDUNDANT_MAX_PORES`).
 
     Returns
     -------
@@ -54,7 +67,7 @@ def factor_choice(pores, ranks, serial_max=DIRECT_MAX_PORES):
     """
     if ranks == 1:
         return "serial" if pores <= serial_max else None
-    return "redundant" if pores <= DIRECT_MAX_PORES else None
+    return "redundant" if pores <= parallel_max else None
 
 
 class LagBudget:
@@ -261,6 +274,7 @@ class OptionsScope:
         return False
 
 
-__all__ = ["DIRECT_MAX_PORES", "SERIAL_DIRECT_MAX_PORES", "LagBudget", "OptionsScope",
+__all__ = ["DIRECT_MAX_PORES", "SERIAL_DIRECT_MAX_PORES", "SOLID_REDUNDANT_MAX_PORES",
+           "LagBudget", "OptionsScope",
            "TemporaryOption", "factor_choice", "no_defaults_to_release", "option_items",
            "set_from_options", "with_defaults"]

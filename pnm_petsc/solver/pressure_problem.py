@@ -26,15 +26,18 @@ from ..model.physics import (
     conductance,
     effective_viscosity,
     entry_pressure,
+    meniscus_drive,
     meniscus_flux,
     meniscus_source,
     plain_flux,
 )
 from .assembly import StencilMatrix
 from .lattice import Lattice, grid_view
+from .meniscus_set import SET_BAND
 from .state import FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, OUTSIDE, TRAPPED
 
 SEAL_BUMP = 1e-8  # how far past the weakest entry pressure a sealed cluster is pumped
+
 
 
 @dataclass
@@ -226,8 +229,11 @@ class PressureProblem:
 
         ``counts`` is ``(ksp_its, solves, newton_its, set_its)`` of the solve.
         """
+        return self.result_of(P, P * phi_f + psi_f, n_active, counts)
+
+    def result_of(self, P, p_f, n_active, counts):
+        """:meth:`result` of the pressure frame ``p_f`` (pores and their ghosts)."""
         c, n = Lattice.center, Lattice.neighbours
-        p_f = P * phi_f + psi_f
         p = c(p_f).copy()
         dp = p[None] - n(p_f)  # from this pore to its neighbour
         flowing = self.meniscus & self.active
@@ -255,11 +261,120 @@ class PressureProblem:
             ksp_its=ksp_its, solves=solves, newton_its=newton_its, set_its=set_its,
             v_num=v_num, v_den=v_den)
 
+    def lagged(self, P, p_f, new):
+        """Pressures solved before the state changed, updated where it changed, and their
+        fluxes on the current state (the front rule's local update, docs/model-notes.md
+        note 17).
+
+        Each pore invaded since the solve (``new``) takes the pressure that balances its
+        own throats on the current state, its neighbours' pressures given (one pore's
+        piecewise-linear mass balance, solved exactly: :func:`balance_pressure`); held
+        pores take ``P``; everything else keeps its pressure. Every meniscus whose drive on
+        these pressures is positive flows (the set becomes the next solve's first guess).
+
+        Parameters
+        ----------
+        P : float
+            The injection pressure of the solve.
+        p_f : ndarray
+            The lagged pressure frame (pores and ghosts).
+        new : ndarray of bool
+            Owned pores invaded since ``p_f`` was last updated.
+
+        Returns
+        -------
+        res : PressureResult
+            As :meth:`result` (no solver counts).
+        error : float
+            The largest pressure correction the updated pressures still need to balance a
+            free pore's throats (its net outflow over its conductance), over ``P``:
+            global, 0 for pressures that solve this state.
+        p_f : ndarray
+            The updated frame (ghosts exchanged).
+        """
+        self.conductances()
+        held = self.kind_f == HELD_INJ
+        p_f = np.where(held, P, p_f)
+        p = Lattice.center(p_f).copy()
+        local = new & self.free_row
+        if self.lat.mpi.allreduce(bool(local.any()), op=MPI.LOR):
+            p[local] = balance_pressure(self, p_f, local)
+            p_f = self.lat.pore_values_ghosts(p, fill=0.0)
+            p_f = np.where(held, P, p_f)
+        d = self.across(p_f)
+        self.set_active(self.meniscus & (meniscus_drive(d, self.Pc) > SET_BAND * self.Pc))
+        res = self.result_of(P, p_f, self.n_flowing(), (0, 0, 0, 0))
+        net, cond = self.net_outflow(p_f, with_conductance=True)
+        free = self.free_row & (cond > 0)
+        worst = float(np.max(np.abs(net[free]) / cond[free], initial=0.0))
+        worst = self.lat.mpi.allreduce(worst, op=MPI.MAX)
+        return res, worst / P if P > 0 else np.inf, p_f
+
+    def conductances(self):
+        """The throat conductances for the current saturations (after :meth:`set_state`),
+        on the radii of the last :meth:`set_radii`."""
+        cfg = self.cfg
+        s_c = Lattice.center(self.s_f)[None]
+        s_n = np.where(self.lat.has_nb, Lattice.neighbours(self.s_f), s_c)
+        mu = effective_viscosity(s_c, s_n, cfg.mu_in, cfg.mu_def)
+        self.g = conductance(self.r, mu, 2.0 * cfg.a)
+        self.dirty = True
+
+    def net_outflow(self, p_f, with_conductance=False):
+        """Net flow out of every owned pore (m^3/s) for the pressure frame ``p_f`` by the
+        flux laws of MODEL.md section 3 on the current throat classes and flowing set (and,
+        ``with_conductance``, the sum of each pore's conducting throats' conductances)."""
+        c, n = Lattice.center, Lattice.neighbours
+        p = c(p_f)
+        dp = p[None] - n(p_f)
+        out = np.where(self.plain, plain_flux(self.g, dp), 0.0)
+        out += np.where(self.outlet, plain_flux(self.g, p[None]), 0.0)
+        # a flowing meniscus carries meniscus_flux from its invaded side to the other
+        flowing = self.meniscus & self.active
+        q_m = plain_flux(self.g, np.where(self.inv_c, dp, -dp)) - meniscus_source(self.g,
+                                                                                 self.Pc)
+        out += np.where(flowing, np.where(self.inv_c, q_m, -q_m), 0.0)
+        if not with_conductance:
+            return out.sum(axis=0)
+        cond = np.where(self.plain | self.outlet | flowing, self.g, 0.0).sum(axis=0)
+        return out.sum(axis=0), cond
+
     def destroy(self):
         """Free the PETSc objects."""
         for obj in (self.A, self.b_phi, self.b_psi):
             obj.destroy()
 
 
+def balance_pressure(problem, p_f, pores):
+    """The pressure of each pore of mask ``pores`` (invaded, free) that balances its own
+    throats, the neighbours' pressures of frame ``p_f`` given.
+
+    ``f(p) = sum_plain g (p - p_j) + sum_outlet g p + sum_menisci g max(0, p - p_j - Pc) = 0``
+    is increasing, convex and piecewise linear: Newton from the pressure of its plain
+    throats alone (no meniscus flowing) converges from above in at most five steps, one per
+    breakpoint.
+    """
+    sel = (slice(None), *np.nonzero(pores))
+    pn = Lattice.neighbours(p_f)[sel]
+    g = problem.g[sel]
+    lin = (problem.plain | problem.outlet)[sel]
+    target = np.where(problem.outlet[sel], 0.0, pn)  # an outlet throat leads to p = 0
+    men = problem.meniscus[sel]
+    brk = pn + problem.Pc[sel]
+    num0 = np.where(lin, g * target, 0.0).sum(axis=0)
+    den0 = np.where(lin, g, 0.0).sum(axis=0)
+    on = np.zeros_like(men)
+    p = np.where(den0 > 0, num0 / np.where(den0 > 0, den0, 1.0), pn.max(axis=0))
+    for _ in range(5):
+        on_new = men & (p[None] > brk)
+        if np.array_equal(on_new, on):
+            break
+        on = on_new
+        num = num0 + np.where(on, g * brk, 0.0).sum(axis=0)
+        den = den0 + np.where(on, g, 0.0).sum(axis=0)
+        p = np.where(den > 0, num / np.where(den > 0, den, 1.0), p)
+    return p
+
+
 __all__ = ["FREE", "FREE_INVADED", "HELD_INJ", "HELD_ZERO", "TRAPPED", "PressureProblem",
-           "PressureResult", "SEAL_BUMP"]
+           "PressureResult", "SEAL_BUMP", "balance_pressure"]

@@ -102,6 +102,7 @@ class PressureSolver:
             self.loose_rtol = 0.0  # no looser than every solve: nothing to gain
         self.set_rule = MeniscusSet(self.lat.mpi, problem.throat_id)
 
+
     def _make_ksp(self):
         ksp = PETSc.KSP().create(comm=self.lat.comm)
         ksp.setOptionsPrefix("pressure_")
@@ -320,8 +321,18 @@ class PressureSolver:
         if not converged:
             raise ConvergenceError("injection-pressure Newton", "max_it", NEWTON_MAX_IT,
                                    f"P_inj = {P:.6g} Pa, Q = {Q:.6e}, q = {q:.6e}")
+        self._P, self._lag_of = P, None
         return pr.result(P, self.phi_f, self.psi_f, n_active,
                          (self._ksp_its, self._solves, newton, self._set_its))
+
+    def lagged(self, new):
+        """The last solve's pressures, updated at the pores invaded since (``new``), on the
+        current state (see :meth:`PressureProblem.lagged`): ``(PressureResult, relative
+        error)``. The first call after a solve starts from that solve's pressures."""
+        if self._lag_of is not self._P:
+            self._p_lag, self._lag_of = self._P * self.phi_f + self.psi_f, self._P
+        res, error, self._p_lag = self.problem.lagged(self._P, self._p_lag, new)
+        return res, error
 
     # ------------------------------------------------------------------ checkpoint
     def checkpoint(self):

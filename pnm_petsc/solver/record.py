@@ -12,6 +12,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.physics import skeletal_force
+from ..post.cluster import (
+    bursts,
+    edge_clusters,
+    fit_radii,
+    mass_counts,
+    pore_distance,
+    slope_dimension,
+)
 from .state import TRAPPED
 
 #: Per-step series written to ``/timeseries`` (MODEL.md section 9).
@@ -183,8 +191,51 @@ def summary(cfg, record, state, wall_s, ranks):
         volume_error_max=float(ser["volume_error"].max(initial=0.0)),
         couple_maxed=record.couple_maxed, couple_relaxed=record.couple_relaxed,
         couple_newton=record.couple_newton, couple_snapped=record.couple_snapped,
-        wall_s=wall_s, ranks=ranks,
+        wall_s=wall_s, ranks=ranks, **cluster_measures(cfg, record, state),
     )
 
 
-__all__ = ["SERIES", "RunClock", "RunRecord", "measure_step", "summary"]
+def cluster_measures(cfg, record, state):
+    """The invaded cluster at percolation (at the end if the run did not percolate) and the
+    run's bursts (docs/studies.md "Per-run measures"); collective, no field gathered.
+
+    ``M_p`` pores invaded and ``trapped_fraction`` (trapped / invaded pores, as
+    :func:`pnm_petsc.post.patterns.pattern_indicators`) then; ``D_mass``, the mass-radius
+    dimension of the cluster (:func:`~pnm_petsc.post.cluster.fractal_dimension`: each rank
+    counts its own pores, the counts add up) over ``D_r_lo .. D_r_hi`` pore spacings; the
+    Haines jumps' bursts (:func:`~pnm_petsc.post.cluster.bursts`, those closed before the
+    end): pores invaded and pressure drop, mean and largest.
+    """
+    lat, ser = state.lat, record.series
+    nan = float("nan")
+    k = record.percolation.get("step", state.step)  # steps done then: series row k - 1
+    T = record.percolation.get("T_p", state.t)
+    r = fit_radii(cfg.Nx, cfg.Ny)
+    d = pore_distance(cfg.Nx, cfg.Ny, lat.I, lat.J)[state.t_invaded <= T]
+    M = lat.mpi.allreduce(mass_counts(d, r))
+    n_inv = ser["n_invaded"][k - 1] if k > 0 else 0
+    b = bursts(ser["P_inj"], ser["n_invaded"], cfg.haines_drop)
+    b = {k: v[b["closed"]] for k, v in b.items()}  # an open burst's size is cut by the end
+    some = b["pores"].size > 0
+    return dict(
+        M_p=int(n_inv),
+        trapped_fraction=float(ser["n_trapped"][k - 1] / n_inv) if n_inv else nan,
+        D_mass=slope_dimension(r, M), D_r_lo=float(r[0]), D_r_hi=float(r[-1]),
+        haines_pores_mean=float(b["pores"].mean()) if some else nan,
+        haines_pores_max=int(b["pores"].max(initial=0)),
+        haines_dP_mean=float(b["dP"].mean()) if some else nan,
+        haines_dP_max=float(b["dP"].max(initial=0.0)),
+    )
+
+
+def open_cluster_measures(open_x, open_y):
+    """The clusters of open contacts of the final state (open edges sharing a node are one
+    cluster, :func:`~pnm_petsc.post.cluster.edge_clusters`): how many, and the open
+    contacts of the largest and of the mean one."""
+    sizes = edge_clusters(open_x, open_y)
+    return dict(open_clusters=int(sizes.size), open_cluster_max=int(sizes.max(initial=0)),
+                open_cluster_mean=float(sizes.mean()) if sizes.size else 0.0)
+
+
+__all__ = ["SERIES", "RunClock", "RunRecord", "cluster_measures", "measure_step",
+           "open_cluster_measures", "summary"]

@@ -10,21 +10,21 @@ Running a simulation to its stop rule with output and checkpoints is the run dri
 import gc
 
 import numpy as np
-from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..model.errors import PnmError
 from . import checkpoint
 from .coupler import Coupler
+from .gather import gather
 from .lattice import Lattice, grid_view
 from .pressure_problem import PressureProblem
 from .pressure_solver import PressureSolver
 from .radii import Radii
-from .record import RunClock, RunRecord, measure_step, summary
+from .record import RunClock, RunRecord, measure_step, open_cluster_measures, summary
 from .solid_problem import SolidProblem
 from .solid_solver import SolidSolver
 from .state import InvasionState
-from .steprule import StepRule
+from .steprule import step_rule
 
 
 class Simulation:
@@ -61,7 +61,7 @@ class Simulation:
         self.clock = RunClock(lat.mpi)
         self.coupler = Coupler(cfg, self.pressure, self.solid, self.radii, self.record)
         self.pressure.set_state(self.state.kind, self.state.s, self.state.p_trapped)
-        self.rule = StepRule(cfg, lat.mpi)
+        self.rule = step_rule(cfg, lat.mpi)
         self.percolated_now = False
         self.destroyed = False
 
@@ -113,19 +113,11 @@ class Simulation:
             self.record.set_counts(counts)
             raise
         st.p = res.p
-        s, dt, outflow, full, flux_error = self.rule.fill(st.s, res, st.t, st.step)
-        st.advance(s, dt, outflow)
-        new = st.invade(full)
-        # One reduction: any pore invaded, and any on the outer ring.
-        flags = np.array([new.any(), (new & self.lat.on_ring).any()], dtype=np.int32)
-        self.lat.mpi.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
-        if flags[0]:
-            st.update_trapping()
-        self.pressure.set_state(st.kind, st.s, st.p_trapped)
+        dt, flux_error, percolating = self.rule.advance(st, res, self.pressure)
         self.record.add(measure_step(st, self.radii, self.solid, res, dt, its, ksp, snes,
                                      flux_error), st.step, st.t, self.cfg.haines_drop)
         st.step += 1
-        self.percolated_now = bool(flags[1]) and not st.percolated
+        self.percolated_now = percolating and not st.percolated
         if self.percolated_now:
             st.percolated = True
             self.record.mark_percolation(T_p=st.t, P_p=res.P_inj, PV_p=st.pv, step=st.step)
@@ -140,9 +132,20 @@ class Simulation:
             self.advance()
         return self.summary()
 
-    def summary(self):
-        """Run summary (MODEL.md section 9); collective."""
-        return summary(self.cfg, self.record, self.state, self.clock.total(), self.lat.mpi.size)
+    def summary(self, final=True):
+        """Run summary (MODEL.md section 9); collective.
+
+        ``final``: with the clusters of open contacts (:func:`.record.open_cluster_measures`),
+        whose labelling needs the contacts of the whole network on rank 0: gathered once at
+        the end of a run, never in the step loop (checkpoints ask without).
+        """
+        out = summary(self.cfg, self.record, self.state, self.clock.total(), self.lat.mpi.size)
+        if final:
+            full = gather(self, ("open_x", "open_y"))
+            measures = (open_cluster_measures(full["open_x"], full["open_y"])
+                        if self.lat.mpi.rank == 0 else None)
+            out.update(self.lat.mpi.bcast(measures))
+        return out
 
     # ------------------------------------------------------------------ checkpoint
     def checkpoint_pieces(self):

@@ -16,7 +16,14 @@ from petsc4py import PETSc
 from ..model.errors import ConvergenceError
 from .diagnosis import SolidDiagnosis
 from .lattice import grid_view
-from .options import LagBudget, TemporaryOption, factor_choice, set_from_options
+from .options import (
+    DIRECT_MAX_PORES,
+    SOLID_REDUNDANT_MAX_PORES,
+    LagBudget,
+    TemporaryOption,
+    factor_choice,
+    set_from_options,
+)
 
 #: Extra GMRES iterations (over the count right after a rebuild) that the lagged factor of
 #: the Mindlin solid may cost before it is rebuilt at the next Jacobian.
@@ -68,7 +75,9 @@ class SolidSolver:
             ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
         ksp.setTolerances(rtol=1e-12, atol=1e-14 * problem.F0)
         defaults = None
-        choice = factor_choice(self.lat.Nx * self.lat.Ny, self.lat.mpi.size)
+        choice = factor_choice(self.lat.Nx * self.lat.Ny, self.lat.mpi.size,
+                               parallel_max=DIRECT_MAX_PORES if self.mindlin
+                               else SOLID_REDUNDANT_MAX_PORES)
         if choice == "redundant":
             ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
             defaults = ({"redundant_pc_type": "icc"} if not self.mindlin

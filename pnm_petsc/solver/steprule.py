@@ -46,6 +46,44 @@ class StepRule:
         return self.mpi.allreduce(float(x))
 
     # ------------------------------------------------------------------ the step
+    def advance(self, state, res, pressure):
+        """One step after the coupled solve ``res``: fill, invade, trap (collective).
+
+        Parameters
+        ----------
+        state : InvasionState
+            Advanced in place: saturations, time, kinds, trapping.
+        res : PressureResult
+            The step's coupled pressure solve.
+        pressure : PressureSolver
+            Given the new state (its throat classes for the next solve).
+
+        Returns
+        -------
+        dt : float
+            The step.
+        flux_error : float
+            How far the solve's fluxes were from ``q`` (before their projection).
+        percolating : bool
+            Whether an outer-ring pore was invaded in the step.
+        """
+        s, dt, outflow, full, flux_error = self.fill(state.s, res, state.t, state.step)
+        state.advance(s, dt, outflow)
+        _, _, percolating = self.invade(state, full)
+        pressure.set_state(state.kind, state.s, state.p_trapped)
+        return dt, flux_error, percolating
+
+    def invade(self, state, full):
+        """The full pores of a fill become invaded, and trapping is updated if any did;
+        ``(the newly invaded owned pores, any invaded, any on the outer ring)``, the last
+        two over all ranks (one reduction)."""
+        new = state.invade(full)
+        flags = np.array([new.any(), (new & state.lat.on_ring).any()], dtype=np.int32)
+        self.mpi.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
+        if flags[0]:
+            state.update_trapping()
+        return new, bool(flags[0]), bool(flags[1])
+
     def fill(self, s, res, t, step):
         """Advance the saturations ``s`` by one step under the fluxes of a pressure solve.
 
@@ -164,4 +202,58 @@ class StepRule:
         return False
 
 
-__all__ = ["FILL_TIE", "StepRule"]
+class FrontRule(StepRule):
+    """Many steps' fills on the fields of one coupled solve (``step_rule = "front"``).
+
+    A step of this rule is the event rule's step, repeated on the fields of the step's
+    coupled solve, lagged, while what those fields get wrong stays small: after each
+    round of fills (the event rule's, with its window and its exact volume balance) the
+    pores just invaded keep the pressure they were solved with and push on through their
+    new menisci (the local update); every meniscus's flux is that of the lagged pressures
+    on the new state (:meth:`PressureSolver.lagged`), projected onto ``q`` as always. The
+    step ends, and the next one solves pressure and solid afresh, once the lagged
+    pressures need a correction above ``front_eps P_inj`` to balance some pore (its net
+    outflow over its conductance), or when a round invades nothing, percolates, meets the
+    stop target or finds no flowing meniscus (docs/model-notes.md, note 17). Trapping is
+    updated after every round; Haines jumps and the series are per step, as with the
+    event rule.
+    """
+
+    #: Rounds a step may take at the most (each fills at least one pore).
+    MAX_ROUNDS = 100_000
+
+    def __init__(self, cfg, mpi):
+        super().__init__(cfg, mpi)
+        self.eps = cfg.front_eps
+        self.rounds = 0  # rounds of the last step
+        self.imbalance = 0.0  # the lagged fields' relative error at the step's end
+
+    def advance(self, state, res, pressure):
+        """Rounds of :meth:`StepRule.advance` on the lagged fields (see the class)."""
+        total, rounds, flux_error = 0.0, 0, None
+        self.imbalance = 0.0
+        while True:
+            s, dt, outflow, full, err = self.fill(state.s, res, state.t, state.step)
+            flux_error = err if flux_error is None else flux_error
+            state.advance(s, dt, outflow)
+            new, invaded, percolating = self.invade(state, full)
+            pressure.set_state(state.kind, state.s, state.p_trapped)
+            total += dt
+            rounds += 1
+            if (percolating or not invaded or rounds >= self.MAX_ROUNDS
+                    or self.stop_dt(state.t) <= 1e-12 * max(state.t, 1e-300)):
+                break
+            res, self.imbalance = pressure.lagged(new)
+            if self.imbalance > self.eps or self._sum(res.fill_flux.sum()) + \
+                    res.outflow <= 0.0:
+                break
+        self.rounds = rounds
+        return total, flux_error, percolating
+
+
+def step_rule(cfg, mpi):
+    """The step rule ``cfg.step_rule`` names."""
+    return FrontRule(cfg, mpi) if cfg.step_rule == "front" else StepRule(cfg, mpi)
+
+
+__all__ = ["FILL_TIE", "FrontRule", "StepRule", "step_rule"]

@@ -1,8 +1,8 @@
 """Verification and validation report: ``mpiexec -n 2 python -m pnm_petsc.verify``.
 
-Seven checks (issue #8; the seventh from issue #15), each a module with ``plan(sizes)``
-(the runs it needs, farmed over groups of ranks) and ``evaluate(results, sizes, figdir)``
-(a :class:`~.report.CheckResult`):
+Eight checks (issue #8; the seventh from issue #15, the eighth from issue #27), each a
+module with ``plan(sizes)`` (the runs it needs, farmed over groups of ranks) and
+``evaluate(results, sizes, figdir)`` (a :class:`~.report.CheckResult`):
 
 1. ``ip`` (:mod:`.check_ip`): the invasion-percolation limit against :mod:`.ipref`;
 2. ``fingering`` (:mod:`.check_fingering`): viscous fingering and stable displacement;
@@ -10,7 +10,9 @@ Seven checks (issue #8; the seventh from issue #15), each a module with ``plan(s
 4. ``publication`` (:mod:`.check_publication`): MODEL.md section 11 items 1-6;
 5. ``lab`` (:mod:`.check_lab`): the laboratory cell, water and mineral oil into water;
 6. ``conservation`` (:mod:`.check_conservation`): volume balance, 1 vs N ranks, fill_batch;
-7. ``steprule`` (:mod:`.check_steprule`): the ``fill_tol`` window against one pore a step.
+7. ``steprule`` (:mod:`.check_steprule`): the ``fill_tol`` window against one pore a step;
+8. ``faster`` (:mod:`.check_faster`): the staggered coupling and the front rule against one
+   pore a step, with issue #27's criteria.
 
 Importing the package has no side effects (PETSc is initialised by ``__main__``); the pure
 pieces (:mod:`.ipref`, :mod:`.measures`, :mod:`.classify`, :mod:`.report`) need only numpy,

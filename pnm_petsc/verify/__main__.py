@@ -22,9 +22,10 @@ from ..running.entry import collective_main, split_petsc_args
 from .report import CheckResult, kept_checks, write_report
 from .sizes import ESTIMATE_MIN, sizes
 
-CHECKS = ("ip", "fingering", "regimes", "publication", "lab", "conservation", "steprule")
+CHECKS = ("ip", "fingering", "regimes", "publication", "lab", "conservation", "steprule",
+          "faster")
 #: Checks whose runs share a farm; conservation comes last (it judges every run's volume).
-GROUPS = (("ip", "regimes", "lab"), ("fingering",), ("steprule",),
+GROUPS = (("ip", "regimes", "lab"), ("fingering",), ("steprule",), ("faster",),
           ("publication", "conservation"))
 
 

@@ -144,16 +144,11 @@ def evaluate(results, sz, figdir):
     chk.text.append(md_table(["regime", "fill_tol", "steps (fill_tol 0)", "steps", "saved",
                               "overlap", "S_p (ref)", "|dS_p|", "|dP_avg|/P_avg", "P(PV) L1",
                               "P(PV) max", "wall ref (s)", "wall (s)"], rows))
-    curves = []
-    for tag in REGIMES:
-        for t, style in ((0.0, "-"), (tol, "--")):
-            r = results.get(f"{tag}-tol{t:g}")
-            if r and r["status"] == "complete":
-                curves.append(dict(x=r["series"]["PV"], y=r["series"]["P_inj"], style=style,
-                                   label=f"{tag}, fill_tol {t:g}"))
-    if curves:
-        p = F.xy_plot(curves, os.path.join(figdir, "steprule.png"), "PV", "P_inj (Pa)",
-                      f"Injection pressure: fill_tol = {tol:g} against 0", logy=True)
+    runs = [(f"{tag}-tol{t:g}", style, f"{tag}, fill_tol {t:g}")
+            for tag in REGIMES for t, style in ((0.0, "-"), (tol, "--"))]
+    p = F.pinj_figure(results, runs, os.path.join(figdir, "steprule.png"),
+                      f"Injection pressure: fill_tol = {tol:g} against 0")
+    if p:
         chk.figures.append((p, "P_inj against PV, one pore a step (solid) and the default "
                                "window (dashed)"))
     return chk

@@ -249,3 +249,14 @@ def contact_comparison(runs, path, labels=None, ring=(10.0, 30.0), snapshot="per
         f"|u| at {snapshot}; axis/diagonal: mean |u| within 11.25° of the lattice axes over "
         f"that near the diagonals,\n{ring[0]:g}-{ring[1]:g} pores from the inlet (dashed)"))
     return rows
+
+
+def pinj_figure(results, runs, path, title):
+    """``P_inj`` against PV of the complete runs among ``runs`` (``(key, style, label)``),
+    log-scaled, into ``path``; returns the path, or None when none is complete."""
+    curves = [dict(x=r["series"]["PV"], y=r["series"]["P_inj"], style=style, label=label)
+              for key, style, label in runs
+              if (r := results.get(key)) and r["status"] == "complete"]
+    if not curves:
+        return None
+    return xy_plot(curves, path, "PV", "P_inj (Pa)", title, logy=True)

@@ -9,20 +9,14 @@ import math
 import numpy as np
 from scipy import ndimage, stats
 
-__all__ = ["pore_distance", "node_distance", "mass_radius", "fractal_dimension", "jaccard",
+# The cluster measures the run summary uses too (written once there).
+from ..post.cluster import INNER, fractal_dimension, pore_distance
+
+__all__ = ["INNER", "pore_distance", "node_distance", "fractal_dimension", "jaccard",
            "boundary_fraction", "order_distance_correlation", "ip_overlap", "linear_slope",
            "value_at", "mean_std", "spearman", "is_monotone"]
 
-#: Default inner region of the mass-radius fit, as fractions of the network size.
-INNER = (0.02, 0.1)
 _CROSS = ndimage.generate_binary_structure(2, 1)
-
-
-def pore_distance(Nx, Ny):
-    """Distance of every pore centre from the inlet centre, in pore spacings, ``(Nx, Ny)``."""
-    x = np.arange(Nx) + 0.5 - Nx / 2
-    y = np.arange(Ny) + 0.5 - Ny / 2
-    return np.hypot(x[:, None], y[None, :])
 
 
 def node_distance(Nx, Ny, a):
@@ -30,46 +24,6 @@ def node_distance(Nx, Ny, a):
     x = 2.0 * a * (np.arange(Nx + 1) - Nx / 2)
     y = 2.0 * a * (np.arange(Ny + 1) - Ny / 2)
     return np.hypot(x[:, None], y[None, :])
-
-
-def mass_radius(mask, radii):
-    """Pores of ``mask`` within each distance of ``radii`` (pore spacings) of the inlet."""
-    d = np.sort(pore_distance(*mask.shape)[np.asarray(mask, dtype=bool)])
-    return np.searchsorted(d, np.asarray(radii, dtype=float), side="right")
-
-
-def fractal_dimension(mask, inner=INNER, n=10, r_min=1.5):
-    """Mass-radius fractal dimension of a cluster: slope of ``log M(r)`` vs ``log r``.
-
-    Parameters
-    ----------
-    mask : ndarray of bool
-        ``(Nx, Ny)`` invaded pores (inlet included).
-    inner : (float, float)
-        Fit range as fractions of the network size ``min(Nx, Ny)``.
-    n : int
-        Log-spaced radii in the range.
-    r_min : float
-        Smallest radius used (pore spacings): small networks widen the range upwards
-        to at least a factor 2.
-
-    Returns
-    -------
-    D : float
-        The slope (``nan`` if fewer than 2 radii hold pores).
-    r, M : ndarray
-        The radii (pore spacings) and counts of the fit.
-    """
-    L = min(mask.shape)
-    lo = max(inner[0] * L, r_min)
-    hi = max(inner[1] * L, 2.0 * lo)
-    r = np.geomspace(lo, hi, n)
-    M = mass_radius(mask, r)
-    ok = M > 0
-    if ok.sum() < 2:
-        return float("nan"), r, M
-    D = np.polyfit(np.log(r[ok]), np.log(M[ok]), 1)[0]
-    return float(D), r, M
 
 
 def jaccard(a, b):

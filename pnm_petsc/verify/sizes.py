@@ -23,6 +23,7 @@ FULL = {
     "lab": dict(N=80),
     "conservation": dict(N_ranks=48, N_fb=96, fbs=[1, 2, 4, 8, 16, 32, 64], tols=[0.5, 1, 2, 4]),
     "steprule": dict(N=128, seed=0, tols=[0.5, 2.0]),
+    "faster": dict(N=128, N_soft=64, seeds=[0, 1, 2]),
 }
 
 #: Reduced sizes: the machinery end to end in a few minutes (not a verification).
@@ -40,6 +41,7 @@ QUICK = {
     "lab": dict(N=32),
     "conservation": dict(N_ranks=32, N_fb=48, fbs=[1, 2, 4, 8, 16], tols=[2]),
     "steprule": dict(N=32, seed=0, tols=[2.0]),
+    "faster": dict(N=32, N_soft=24, seeds=[0]),
 }
 
 #: Estimated wall minutes of the full run per check on 2 ranks (1-rank tasks on both ranks;
@@ -51,7 +53,7 @@ QUICK = {
 #: costs about twice an axial one, estimated); conservation fill_batch = 1 on 96 x 96
 #: ~120 s.
 ESTIMATE_MIN = {"ip": 4.5, "fingering": 27, "regimes": 1.5, "publication": 45, "lab": 3,
-                "conservation": 3, "steprule": 52}
+                "conservation": 3, "steprule": 52, "faster": 60}
 
 
 def sizes(quick):

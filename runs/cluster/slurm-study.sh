@@ -53,6 +53,12 @@ MAX_RESUBMITS=${PNM_MAX_RESUBMITS:-20}
 PYTHON=${PNM_PETSC_PYTHON:-python}
 # Extra srun options, e.g. "--mpi=pmix" if the site's MPI needs it.
 SRUN_OPTS=${PNM_SRUN_OPTS:-}
+# Fault isolation (1): every run its own srun step, started by one process in the batch
+# step (study --launcher): a rank that dies or hangs fails its run alone. 0: one srun task
+# farm (a crash in a run of 2+ ranks ends the whole job).
+ISOLATE=${PNM_ISOLATE:-1}
+# With ISOLATE=1: seconds a run may take before it is ended as hung (0: no limit).
+RUN_TIME_LIMIT=${PNM_RUN_TIME_LIMIT:-0}
 
 # --- Environment: edit for your site ---------------------------------------------------
 # module load petsc py-petsc4py py-mpi4py py-h5py     # or: . /path/to/repo/.venv/bin/activate
@@ -79,9 +85,18 @@ trap 'got_term=1' TERM
 
 say "study $STUDY into $OUT, ${SLURM_NTASKS:-?} ranks, $RANKS_PER_RUN per run" \
     "(resubmission $N)"
-srun "${srun_opts[@]}" "$PYTHON" -m pnm_petsc study "$STUDY" \
-    --ranks-per-run "$RANKS_PER_RUN" --out "$OUT" "${petsc_args[@]}"
-status=$?
+if [ "$ISOLATE" = 1 ]; then
+    # The launcher passes SLURM's USR1 on to each step; its steps checkpoint and it exits 4.
+    "$PYTHON" -m pnm_petsc study "$STUDY" --ranks-per-run "$RANKS_PER_RUN" --out "$OUT" \
+        --launcher "srun --ntasks={ranks} --exact --kill-on-bad-exit=1${SRUN_OPTS:+ $SRUN_OPTS}" \
+        --run-time-limit "$RUN_TIME_LIMIT" "${petsc_args[@]}" &
+    wait $!; status=$?
+    [ "$status" -gt 128 ] && { wait $!; status=$?; }  # a trapped signal ended the first wait
+else
+    srun "${srun_opts[@]}" "$PYTHON" -m pnm_petsc study "$STUDY" \
+        --ranks-per-run "$RANKS_PER_RUN" --out "$OUT" "${petsc_args[@]}"
+    status=$?
+fi
 
 if [ "$status" -eq 4 ]; then
     if [ "$got_term" = 1 ]; then
