@@ -44,7 +44,8 @@ LAUNCHERS = {
 GRACE_S = 10.0
 #: Set in every job's environment unless the user set them: Open MPI binds a job's ranks to
 #: the first cores, so that two 1-rank jobs side by side shared one core (each run took
-#: twice its time: 54.8 s against 24.6 s, measured). Other MPIs ignore the variable.
+#: twice its time: 54.8 s against 24.6 s, load about 2 from the runs themselves). Other
+#: MPIs ignore the variable.
 JOB_ENV = {"OMPI_MCA_hwloc_base_binding_policy": "none"}
 
 

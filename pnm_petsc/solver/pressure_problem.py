@@ -39,7 +39,6 @@ from .state import FREE, FREE_INVADED, HELD_INJ, HELD_ZERO, OUTSIDE, TRAPPED
 SEAL_BUMP = 1e-8  # how far past the weakest entry pressure a sealed cluster is pumped
 
 
-
 @dataclass
 class PressureResult:
     """What one pressure solve gives the coupling loop and the time step."""
@@ -140,11 +139,7 @@ class PressureProblem:
         corners = self.lat.node_corners(self.lat.node_ghosts(r_vec))
         self.r = Lattice.pore_throats(corners)
         self.Pc = entry_pressure(self.r, cfg.sigma, cfg.theta)
-        s_c = Lattice.center(self.s_f)[None]
-        s_n = np.where(self.lat.has_nb, Lattice.neighbours(self.s_f), s_c)
-        mu = effective_viscosity(s_c, s_n, cfg.mu_in, cfg.mu_def)
-        self.g = conductance(self.r, mu, 2.0 * cfg.a)
-        self.dirty = True
+        self.conductances()
 
     def set_active(self, active):
         """A new set of flowing menisci (the matrix is assembled again at the next use)."""
@@ -299,12 +294,11 @@ class PressureProblem:
         local = new & self.free_row
         if self.lat.mpi.allreduce(bool(local.any()), op=MPI.LOR):
             p[local] = balance_pressure(self, p_f, local)
-            p_f = self.lat.pore_values_ghosts(p, fill=0.0)
-            p_f = np.where(held, P, p_f)
+            p_f = self.lat.pore_values_ghosts(p, fill=0.0)  # held pores, ghosts too: P
         d = self.across(p_f)
         self.set_active(self.meniscus & (meniscus_drive(d, self.Pc) > SET_BAND * self.Pc))
         res = self.result_of(P, p_f, self.n_flowing(), (0, 0, 0, 0))
-        net, cond = self.net_outflow(p_f, with_conductance=True)
+        net, cond = self.net_outflow(p_f)
         free = self.free_row & (cond > 0)
         worst = float(np.max(np.abs(net[free]) / cond[free], initial=0.0))
         worst = self.lat.mpi.allreduce(worst, op=MPI.MAX)
@@ -320,10 +314,10 @@ class PressureProblem:
         self.g = conductance(self.r, mu, 2.0 * cfg.a)
         self.dirty = True
 
-    def net_outflow(self, p_f, with_conductance=False):
+    def net_outflow(self, p_f):
         """Net flow out of every owned pore (m^3/s) for the pressure frame ``p_f`` by the
-        flux laws of MODEL.md section 3 on the current throat classes and flowing set (and,
-        ``with_conductance``, the sum of each pore's conducting throats' conductances)."""
+        flux laws of MODEL.md section 3 on the current throat classes and flowing set, and
+        the sum of each pore's conducting throats' conductances."""
         c, n = Lattice.center, Lattice.neighbours
         p = c(p_f)
         dp = p[None] - n(p_f)
@@ -334,8 +328,6 @@ class PressureProblem:
         q_m = plain_flux(self.g, np.where(self.inv_c, dp, -dp)) - meniscus_source(self.g,
                                                                                  self.Pc)
         out += np.where(flowing, np.where(self.inv_c, q_m, -q_m), 0.0)
-        if not with_conductance:
-            return out.sum(axis=0)
         cond = np.where(self.plain | self.outlet | flowing, self.g, 0.0).sum(axis=0)
         return out.sum(axis=0), cond
 

@@ -102,7 +102,6 @@ class PressureSolver:
             self.loose_rtol = 0.0  # no looser than every solve: nothing to gain
         self.set_rule = MeniscusSet(self.lat.mpi, problem.throat_id)
 
-
     def _make_ksp(self):
         ksp = PETSc.KSP().create(comm=self.lat.comm)
         ksp.setOptionsPrefix("pressure_")

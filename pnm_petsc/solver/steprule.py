@@ -67,11 +67,18 @@ class StepRule:
         percolating : bool
             Whether an outer-ring pore was invaded in the step.
         """
+        dt, flux_error, _, _, percolating = self.fill_and_invade(state, res, pressure)
+        return dt, flux_error, percolating
+
+    def fill_and_invade(self, state, res, pressure):
+        """One fill under ``res`` and its invasion: ``(dt, flux_error, new, invaded,
+        percolating)`` (the last two over all ranks); the pressure is given the new
+        state."""
         s, dt, outflow, full, flux_error = self.fill(state.s, res, state.t, state.step)
         state.advance(s, dt, outflow)
-        _, _, percolating = self.invade(state, full)
+        new, invaded, percolating = self.invade(state, full)
         pressure.set_state(state.kind, state.s, state.p_trapped)
-        return dt, flux_error, percolating
+        return dt, flux_error, new, invaded, percolating
 
     def invade(self, state, full):
         """The full pores of a fill become invaded, and trapping is updated if any did;
@@ -233,11 +240,8 @@ class FrontRule(StepRule):
         total, rounds, flux_error = 0.0, 0, None
         self.imbalance = 0.0
         while True:
-            s, dt, outflow, full, err = self.fill(state.s, res, state.t, state.step)
+            dt, err, new, invaded, percolating = self.fill_and_invade(state, res, pressure)
             flux_error = err if flux_error is None else flux_error
-            state.advance(s, dt, outflow)
-            new, invaded, percolating = self.invade(state, full)
-            pressure.set_state(state.kind, state.s, state.p_trapped)
             total += dt
             rounds += 1
             if (percolating or not invaded or rounds >= self.MAX_ROUNDS
