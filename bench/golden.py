@@ -50,8 +50,9 @@ CASES = {
     "snap16-restart-r1": (1, SNAP, 10),
     "soft-stop16-r1": (1, [*SNAP[:-2], "--set", "fill_tol=0", "--set", "couple_newton=false",
                            "--set", "snapshot_pv=0"], None),
+    # the plain loop: below 100 kPa Anderson mixing is the default since issue #29
     "soft25-plain-r1": (1, [*A, "--set", "Nx=16", "--set", "Ny=16", "--set", "seed=1",
-                            "--set", "E_star=25e3"], None),
+                            "--set", "E_star=25e3", "--set", "couple_anderson=0"], None),
     "uncoupled-pv-r2": (2, [*A, "--set", "Nx=14", "--set", "Ny=14", "--set", "mechanics=false",
                             "--set", "stop=pv:1.5", "--set", "fill_tol=0"], None),
     "inviscid-r1": (1, [*A, "--set", "Nx=24", "--set", "Ny=24", "--set", "mu_in=0"], None),

@@ -65,6 +65,28 @@ def run_sim(**kw):
     return sim, summary, {k: np.asarray(v) for k, v in sim.record.series.items()}
 
 
+def stepped_and_restored(cfg, steps, path):
+    """A simulation stepped ``steps`` steps, checkpointed through the run file's writer into
+    ``path``, and a fresh one restored from it: ``(a, its driver, b, b's driver)``."""
+    from petsc4py import PETSc
+
+    from pnm_petsc.running.output import RunWriter
+    from pnm_petsc.solver.driver import RunDriver
+    from pnm_petsc.solver.simulation import Simulation
+
+    a = Simulation(cfg, PETSc.COMM_WORLD)
+    driver = RunDriver(a)
+    for _ in zip(range(steps), driver.steps(), strict=False):
+        pass
+    writer = RunWriter(str(path), a)
+    writer.checkpoint(driver)
+    writer.abandon(remove=True)
+    b = Simulation(cfg, PETSc.COMM_WORLD)
+    restored = RunDriver(b)
+    restored.restore(str(path))
+    return a, driver, b, restored
+
+
 def solid(lat, cfg):
     """The solid's solver on its problem (MODEL.md section 6), for tests of the solid alone."""
     from pnm_petsc.solver.solid_problem import SolidProblem

@@ -10,13 +10,11 @@ import h5py
 import numpy as np
 import pytest
 from conftest import ROOT, run_cli, run_python
-from helpers import runfile_diff
-from petsc4py import PETSc
+from helpers import runfile_diff, stepped_and_restored
 
 from pnm_petsc.model.config import Config, ConfigError
 from pnm_petsc.solver import checkpoint
-from pnm_petsc.solver.driver import RunDriver, SnapshotSchedule
-from pnm_petsc.solver.simulation import Simulation
+from pnm_petsc.solver.driver import SnapshotSchedule
 
 
 @pytest.mark.unit
@@ -37,21 +35,9 @@ def test_every_piece_comes_back_from_the_checkpoint(tmp_path):
     # A simulation stepped, checkpointed through the run file's writer, and a fresh one
     # restored from it: every field and scalar a piece saved is back, and the next steps
     # are the same.
-    from pnm_petsc.running.output import RunWriter
-
     cfg = Config.from_dict(dict(Nx=12, Ny=10, seed=4, snapshot_pv=0.02, fill_tol=0.0,
                                 contact="mindlin"))
-    a = Simulation(cfg, PETSc.COMM_WORLD)
-    driver = RunDriver(a)
-    for _ in zip(range(10), driver.steps(), strict=False):
-        pass
-    path = str(tmp_path / "c.h5")
-    writer = RunWriter(path, a)
-    writer.checkpoint(driver)
-    writer.abandon(remove=True)
-    b = Simulation(cfg, PETSc.COMM_WORLD)
-    restored = RunDriver(b)
-    restored.restore(path)
+    a, driver, b, restored = stepped_and_restored(cfg, 10, tmp_path / "c.h5")
     (sa, fa), (sb, fb) = driver.checkpoint_state(), restored.checkpoint_state()
     sa.pop("wall_before"), sb.pop("wall_before")
     assert sa == sb and set(fa) == set(fb)

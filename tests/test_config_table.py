@@ -25,7 +25,7 @@ from pnm_petsc.model.config import (
 ROOT = Path(__file__).resolve().parents[1]
 INTERVALS = ("[]", "[)", "()", "(]")
 NUMBER_KINDS = ("real", "int", "even")
-TEXT_KINDS = ("bool", "stop", "name", "precision", "contact", "steprule")
+TEXT_KINDS = ("bool", "stop", "name", "precision", "contact", "steprule", "porevolume")
 
 
 def entries():
@@ -47,7 +47,8 @@ def help_rule(name):
 def test_fields_are_the_table_in_their_order():
     assert FIELDS == ["Nx", "Ny", "a", "D", "rbar", "h0", "lam", "seed", "contact", "E_star",
                       "E", "nu", "mu_f", "mu_in", "mu_def", "q", "sigma", "theta", "mechanics",
-                      "trapping", "fill_batch", "fill_tol", "step_rule", "front_eps", "dt_max",
+                      "trapping", "pore_volume", "fill_batch", "fill_tol", "step_rule",
+                      "front_eps", "dt_max",
                       "stop", "couple_rtol", "couple_lag", "couple_max_it",
                       "couple_extrapolate", "couple_anderson", "couple_relax",
                       "couple_newton", "haines_drop", "k_stab", "snapshot_pv",
@@ -108,7 +109,8 @@ def test_derived_defaults_come_from_the_table(cfg):
 @pytest.mark.unit
 def test_the_defaults_derive_every_derivable_key_but_nu():
     derivable = {name for name, _, k in entries() if k.derive is not None}
-    assert derivable == {"D", "rbar", "h0", "E_star", "nu", "fill_tol", "dt_max", "k_stab"}
+    assert derivable == {"D", "rbar", "h0", "E_star", "nu", "fill_tol", "dt_max", "k_stab",
+                         "couple_anderson"}
     assert Config()._derived == derivable - {"nu"}  # nu: only with contact = "mindlin"
     assert Config(contact="mindlin")._derived == derivable
 
@@ -244,3 +246,13 @@ def test_string_kinds_parse_as_strings_from_set():
 def test_an_inconsistent_entry_is_refused_at_import(args, kw):
     with pytest.raises(ValueError, match="inconsistent configuration key"):
         config._key(*args, **kw)
+
+
+@pytest.mark.unit
+def test_soft_solids_mix_the_coupling_loop_by_default():
+    # issue #29 item 6: what the soft-solid table needed is what the plain command gets
+    assert Config().couple_anderson == 0  # case A keeps MODEL.md's plain loop
+    assert Config(E_star=99e3).couple_anderson == 10
+    assert Config(E_star=100e3).couple_anderson == 0
+    assert Config(E_star=15e3, mechanics=False).couple_anderson == 0
+    assert Config(E_star=15e3, couple_anderson=0).couple_anderson == 0  # the user wins

@@ -273,7 +273,8 @@ def test_anderson_restarts_where_contacts_switch():
 def soft_plain_and_anderson():
     # E* = 10 kPa on 16 x 16: the literal loop (MODEL.md section 7, not relaxed) takes up to
     # ~90 iterations a step.
-    return (run(E_star=10e3, seed=3, couple_relax=False),
+    # (couple_anderson = 0 given: below 100 kPa mixing is the default since issue #29)
+    return (run(E_star=10e3, seed=3, couple_relax=False, couple_anderson=0),
             run(E_star=10e3, seed=3, couple_anderson=10, couple_relax=False))
 
 
@@ -282,7 +283,7 @@ def test_relaxed_loop_reaches_the_literal_loops_fixed_point_sooner(soft_plain_an
     # iterations (model note 13): same fixed point, fewer iterations; a stiff solid is never
     # relaxed.
     sp, sum_p, ser_p = soft_plain_and_anderson[0]
-    sr, sum_r, ser_r = run(E_star=10e3, seed=3)
+    sr, sum_r, ser_r = run(E_star=10e3, seed=3, couple_anderson=0)
     assert sum_r["couple_relaxed"] > 0 == sum_p["couple_relaxed"]
     assert sum_r["steps"] == sum_p["steps"]
     np.testing.assert_array_equal(sr.state.kind, sp.state.kind)

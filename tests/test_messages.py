@@ -51,3 +51,29 @@ def test_the_newton_tail_reports_the_branch_or_the_moving_menisci():
 def test_rate_and_batch_messages_say_what_to_change():
     assert "raise q or mu_def" in messages.rate_unresolved(7, 1e-15, 123.0)
     assert "raise dt_max" in messages.batch_held_back(Config(fill_batch=16), 10.0)
+
+
+@pytest.mark.unit
+def test_a_soft_stop_starts_with_the_option_to_try():
+    from pnm_petsc.model.config import Config
+    from pnm_petsc.model.errors import PhysicsError
+    from pnm_petsc.running.runner import stop_text
+
+    def first(**kw):
+        line = messages.soft_stop_headline(135, Config(**kw), "the coupling loop")
+        assert "\n" not in line and line.startswith("the coupling loop found no equilibrium")
+        return line
+
+    assert "couple_anderson=10" in first(E_star=15e3, couple_anderson=0)
+    assert "couple_newton=true" in first(E_star=15e3, couple_newton=False)
+    assert "contact=mindlin" in first(E_star=15e3)  # mixed by default below 100 kPa
+    assert "stiffer solid" in first(E_star=15e3, contact="mindlin")
+
+    class Sim:
+        step, t = 135, 1.25
+
+    exc = PhysicsError("step 135: the evidence, at length", headline="what to do")
+    head, details = stop_text(Sim, exc).split("\n")
+    assert head == "error at step 135, t = 1.25 s: what to do"
+    assert details == "details: step 135: the evidence, at length"
+    assert stop_text(Sim, PhysicsError("plain")) == "error at step 135, t = 1.25 s: plain"

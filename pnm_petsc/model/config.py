@@ -28,8 +28,8 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
-__all__ = ["CASES_DIR", "CONTACT_LAWS", "DT_MAX_UNCAPPED", "FIELDS", "GROUPS", "MINDLIN_NU",
-           "STEP_RULES",
+__all__ = ["ANDERSON_SOFT_BELOW", "ANDERSON_SOFT_DEPTH", "CASES_DIR", "CONTACT_LAWS",
+           "DT_MAX_UNCAPPED", "FIELDS", "GROUPS", "MINDLIN_NU", "PORE_VOLUMES", "STEP_RULES",
            "RESTART_KEYS", "Config", "ConfigError", "case_names", "describe_fields",
            "find_case", "load_case", "parse_override", "resolve", "toml_value"]
 
@@ -83,6 +83,18 @@ MINDLIN_NU = 0.25
 #: pressure and solid solve for every step; ``front``, rounds of the event rule's fills on
 #: the lagged fields of one solve, until they need a correction above ``front_eps P_inj``.
 STEP_RULES = ("event", "front")
+#: Pore volumes (MODEL.md section 1; docs/model-notes.md, note 18): ``fixed``, `Vp` for
+#: good; ``deformed``, the void of the cell of the four particles, with its change as
+#: storage in the pore's mass balance.
+PORE_VOLUMES = ("fixed", "deformed")
+#: Below this contact modulus (Pa) the coupling loop is Anderson-mixed by default, at
+#: depth `ANDERSON_SOFT_DEPTH` (model note 10: on E* = 50 kPa the plain loop contracts by
+#: only 0.7-0.95 an iteration; issue #29: E* = 15 kPa stopped with the plain loop and
+#: percolated with mixing). Not with deformed pores, whose loop is split by fixed stress
+#: (model note 18: mixing on top of it took 40 iterations a step where the plain split
+#: took 12).
+ANDERSON_SOFT_BELOW = 100e3
+ANDERSON_SOFT_DEPTH = 10
 _PRECISIONS = ("float32", "float64")
 _STOP_FORM = "'percolation', 'pv:X' or 'time:X' with X > 0 (pore volumes or seconds)"
 
@@ -98,6 +110,7 @@ _TEXT_KINDS = {
     "precision": (" or ".join(map(repr, _PRECISIONS)), "|".join(_PRECISIONS)),
     "contact": (" or ".join(map(repr, CONTACT_LAWS)), "|".join(CONTACT_LAWS)),
     "steprule": (" or ".join(map(repr, STEP_RULES)), "|".join(STEP_RULES)),
+    "porevolume": (" or ".join(map(repr, PORE_VOLUMES)), "|".join(PORE_VOLUMES)),
 }
 #: The groups of keys, in the order --help lists them.
 _GROUP_NAMES = ("physics", "numerics", "run control")
@@ -200,9 +213,9 @@ def _check(n: str, v, r: dict):
         if not isinstance(v, str) or not v.strip() or any(c in v for c in "/\\\0"):
             raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
         return v
-    if kind in ("precision", "contact", "steprule"):
+    if kind in ("precision", "contact", "steprule", "porevolume"):
         allowed = {"precision": _PRECISIONS, "contact": CONTACT_LAWS,
-                   "steprule": STEP_RULES}[kind]
+                   "steprule": STEP_RULES, "porevolume": PORE_VOLUMES}[kind]
         if not isinstance(v, str) or v.strip().lower() not in allowed:
             raise ConfigError(n, f"{n} must be {_rule(n)}, got {_show(v)}")
         return v.strip().lower()
@@ -303,6 +316,14 @@ def _validate(v: Mapping) -> tuple[dict, set]:
                               f"lam = {r['lam']!r}, a = {r['a']!r}")
         if n == "nu":
             _stiffness(r, derived)
+        if n == "step_rule" and r["pore_volume"] == "deformed":
+            if not r["mechanics"]:
+                raise ConfigError("pore_volume", "pore_volume = 'deformed' needs mechanics = "
+                                  "true (the volumes follow the solid), got mechanics = false")
+            if r["step_rule"] != "event":
+                raise ConfigError("pore_volume", "pore_volume = 'deformed' needs step_rule = "
+                                  f"'event' (the front rule's lagged rounds carry no storage), "
+                                  f"got step_rule = {r['step_rule']!r}")
     return r, derived
 
 
@@ -360,6 +381,9 @@ class Config:
     mechanics: bool = _key(True, "bool", None, "solve the solid (two-way coupling)",
                            group="physics")
     trapping: bool = _key(True, "bool", None, "trap enclosed defending fluid", group="physics")
+    pore_volume: str = _key("fixed", "porevolume", None,
+                            "fixed: Vp; deformed: the void of the deformed cell, its change "
+                            "stored", group="physics")
     fill_batch: int = _key(1, "int", (1, _INF, "[]"), "pores that fill per step",
                            group="numerics")
     # The window is as accurate as one pore a step on stable fronts only (verification
@@ -392,9 +416,13 @@ class Config:
     couple_extrapolate: bool = _key(True, "bool", None,
                                     "skip a mechanics solve whose predicted |dr| is converged",
                                     group="numerics")
-    couple_anderson: int = _key(0, "int", (0, 50, "[]"),
-                                "Anderson depth of the coupling loop (soft solids), 0: plain "
-                                "loop", group="numerics")
+    couple_anderson: int | None = _key(
+        None, "int", (0, 50, "[]"), "Anderson depth of the coupling loop (soft solids), 0: "
+        "plain loop", group="numerics",
+        shown=f"{ANDERSON_SOFT_DEPTH} if E_star < {ANDERSON_SOFT_BELOW:g} Pa and pores fixed, "
+        "else 0", derive=lambda r: ANDERSON_SOFT_DEPTH
+        if r["mechanics"] and r["E_star"] < ANDERSON_SOFT_BELOW
+        and r["pore_volume"] == "fixed" else 0)
     couple_relax: bool = _key(True, "bool", None,
                               "halve the loop's step while it still oscillates (soft solids)",
                               group="numerics")

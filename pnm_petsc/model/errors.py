@@ -6,7 +6,20 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_RUN_FAILED, EXIT_CHECKPOINTED = 0, 2, 3, 4
 
 
 class PnmError(RuntimeError):
-    """Base class of the simulator's run-time errors."""
+    """Base class of the simulator's run-time errors.
+
+    Parameters
+    ----------
+    *args
+        The message: the evidence, as long as it needs to be.
+    headline : str, optional
+        One line a user can act on (what stopped, and the option to try), shown before
+        the evidence; None: the message stands alone.
+    """
+
+    def __init__(self, *args, headline=None):
+        super().__init__(*args)
+        self.headline = headline
 
 
 class ConvergenceError(PnmError):

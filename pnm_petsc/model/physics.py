@@ -7,6 +7,8 @@ import numpy as np
 
 __all__ = [
     "pore_volume",
+    "deformed_pore_volume",
+    "deformed_pore_volume_gradient",
     "effective_viscosity",
     "conductance",
     "entry_pressure",
@@ -42,6 +44,71 @@ def pore_volume(a, D):
         The void of a ``2a x 2a x D`` box around one particle (m^3).
     """
     return 4.0 * a * a * D * (1.0 - np.pi / 6.0)
+
+
+def _diagonals(du, a):
+    """The diagonals SW->NE and SE->NW of every cell from corner-node displacements."""
+    ux, uy = du[0], du[1]
+    d1x = 2.0 * a + ux[1:, 1:] - ux[:-1, :-1]
+    d1y = 2.0 * a + uy[1:, 1:] - uy[:-1, :-1]
+    d2x = -2.0 * a + ux[:-1, 1:] - ux[1:, :-1]
+    d2y = 2.0 * a + uy[:-1, 1:] - uy[1:, :-1]
+    return d1x, d1y, d2x, d2y
+
+
+def deformed_pore_volume(du, a, D):
+    """The void of each deformed cell (``pore_volume = "deformed"``, docs/model-notes.md
+    note 18).
+
+    The quadrilateral of the four particle centres, ``A = (d1 x d2) / 2`` with ``d1`` the
+    diagonal SW -> NE and ``d2`` the diagonal SE -> NW, times the depth, less the
+    particles' share of MODEL.md's box (``4 a^2 D pi / 6``, rigid grains):
+    ``V = Vp + D (A - 4 a^2)``, so ``V = Vp`` at ``u = 0`` and a rigid motion of the four
+    particles changes nothing to first order (a translation exactly).
+
+    Parameters
+    ----------
+    du : ndarray
+        Corner-node displacements ``(2, nx + 1, ny + 1)`` (m): node ``(k, l)`` is the
+        lower-left corner of cell ``(k, l)``.
+    a, D : float
+        Particle radius and cell depth (m).
+
+    Returns
+    -------
+    ndarray
+        ``(nx, ny)`` pore volumes (m^3).
+    """
+    d1x, d1y, d2x, d2y = _diagonals(du, a)
+    area = 0.5 * (d1x * d2y - d1y * d2x)
+    return pore_volume(a, D) + D * (area - 4.0 * a * a)
+
+
+def deformed_pore_volume_gradient(du, a, D):
+    """``dV / du`` of :func:`deformed_pore_volume` at each corner of each cell.
+
+    At ``u = 0`` the gradient at a corner is ``a D`` along the diagonal from the pore
+    centre to that node: MODEL.md section 6's pore-pressure force on a node is ``p dV/du``
+    of the undeformed cells (the force is the virtual work of the pore pressure).
+
+    Parameters
+    ----------
+    du : ndarray
+        Corner-node displacements ``(2, nx + 1, ny + 1)`` (m).
+    a, D : float
+        Particle radius and cell depth (m).
+
+    Returns
+    -------
+    dict
+        ``{"SW", "SE", "NE", "NW"}`` -> ``(2, nx, ny)``: the derivative of each cell's
+        volume with respect to ``(ux, uy)`` of that corner (m^2).
+    """
+    d1x, d1y, d2x, d2y = _diagonals(du, a)
+    h = 0.5 * D
+    ne = np.stack([h * d2y, -h * d2x])  # dA/d(d1), d1 = NE - SW
+    nw = np.stack([-h * d1y, h * d1x])  # dA/d(d2), d2 = NW - SE
+    return {"NE": ne, "SW": -ne, "NW": nw, "SE": -nw}
 
 
 def effective_viscosity(s_i, s_j, mu_in, mu_def):

@@ -129,8 +129,9 @@ def plot(run, snapshot=None, magnify=None):
     Returns
     -------
     dict
-        ``"pattern"``, ``"displacement"``, ``"pressure"``: matplotlib ``Figure`` objects,
-        still open (save them with ``fig.savefig``, close them with
+        ``"pattern"``, ``"displacement"``, ``"pressure"`` and, for a run with deformed
+        pores (its snapshots hold ``V``), ``"volume"`` (``V / Vp``): matplotlib ``Figure``
+        objects, still open (save them with ``fig.savefig``, close them with
         ``matplotlib.pyplot.close``).
 
     Raises
@@ -139,7 +140,7 @@ def plot(run, snapshot=None, magnify=None):
         A path that is not a complete run file, an unknown snapshot, ``magnify <= 0``.
     """
     from .plotting_curves import pressure_curves
-    from .plotting_maps import displacement_map, pattern_map
+    from .plotting_maps import displacement_map, pattern_map, volume_map
 
     if magnify is not None and not magnify > 0:
         raise PlotError(f"magnify must be > 0, got {magnify}")
@@ -150,6 +151,8 @@ def plot(run, snapshot=None, magnify=None):
             figs["pattern"] = pattern_map(r, snap, magnify=magnify)
             figs["displacement"] = displacement_map(r, snap)
             figs["pressure"] = pressure_curves(r)
+            if "V" in snap:
+                figs["volume"] = volume_map(r, snap)
     except BaseException:
         _close(figs.values())
         raise
@@ -177,8 +180,10 @@ def plot_run(path, outdir=None, snapshot=None, magnify=None, movie=False, close=
         _outdir(outdir)
         files = [os.path.join(outdir, f"pattern-{label}.png"),
                  os.path.join(outdir, f"displacement-{label}.png"),
-                 os.path.join(outdir, "pressure.png")]
+                 os.path.join(outdir, "pressure.png"),
+                 os.path.join(outdir, f"volume-{label}.png")]
         figs = list(plot(run, snap, magnify).values())
+        files = files[:len(figs)]
         try:
             for file, fig in zip(files, figs, strict=True):
                 fig.savefig(file, dpi=dpi)

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 
+from ..model.physics import pore_volume
 from .plotting_io import (
     PlotError,
     fields,
@@ -288,6 +289,52 @@ def displacement_map(run, snap, path=None, dpi=130):
     leg = fig.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.77, 0.06),
                      fontsize=8, frameon=True, facecolor="#d0d0d0", edgecolor="none")
     leg.get_frame().set_alpha(1.0)
+    if path:
+        fig.savefig(path, dpi=dpi)
+    return fig
+
+
+def volume_map(run, snap, path=None, dpi=130):
+    """Pore volumes over their undeformed value, ``V / Vp``, of a run with deformed pores
+    (``pore_volume = "deformed"``, model note 18), with the invasion front. ``snap`` as in
+    :func:`pattern_map`; the snapshot must hold ``V``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    plt = use_agg()
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.lines import Line2D
+
+    snap = select_snapshot(run, snap)
+    f = fields(snap, ("s", "trapped", "V"))
+    a = float(run.config["a"])
+    D = run.config.get("D")
+    D = 2.0 * a if D is None or str(D).lower() == "none" else float(D)  # derived: 2a
+    ratio = np.asarray(f["V"], dtype=float) / pore_volume(a, D)
+    L = spacing(run)
+    scale, unit = length_unit(run.Nx * L)
+    pi, pj = np.meshgrid((np.arange(run.Nx) + 0.5) * L, (np.arange(run.Ny) + 0.5) * L,
+                         indexing="ij")
+    fig = plt.figure(figsize=(7.4, 6.2))
+    ax = fig.add_axes([0.09, 0.08, 0.68, 0.80])
+    cax = fig.add_axes([0.80, 0.43, 0.03, 0.45])
+    lo, hi = float(ratio.min()), float(ratio.max())
+    norm = TwoSlopeNorm(1.0, min(lo, 1.0 - 1e-9), max(hi, 1.0 + 1e-9))
+    mesh = ax.pcolormesh(pi, pj, ratio, shading="nearest", cmap="RdBu_r", norm=norm,
+                         zorder=1)
+    fig.colorbar(mesh, cax=cax).set_label("pore volume V / Vp")
+    s = np.maximum(np.asarray(f["s"], dtype=float), np.asarray(f["trapped"]) != 0)
+    handles = []
+    if s.min() < 0.5 < s.max():
+        ax.contour(pi, pj, s, levels=[0.5], colors="k", linewidths=1.0, zorder=2)
+        handles.append(Line2D([], [], color="k", lw=1.2, label="invasion front"))
+    _lattice_axes(ax, run, scale, unit)
+    ax.set_title(_title(run, snap, f"V / Vp from {lo:.3g} to {hi:.3g}"), fontsize=10)
+    if handles:
+        fig.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.77, 0.06),
+                   fontsize=8)
     if path:
         fig.savefig(path, dpi=dpi)
     return fig

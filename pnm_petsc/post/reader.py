@@ -155,7 +155,8 @@ class Snapshot:
     file lists its snapshots, fields read on access (``snap["s"]``, ``snap.fields()``).
 
     Fields: ``s p trapped (Nx, Ny)``, ``u (Nx+1, Ny+1, 2)``, ``r_x open_x (Nx, Ny+1)``,
-    ``r_y open_y (Nx+1, Ny)``; ``s p u r_x r_y`` as float64 whether stored in float32 or
+    ``r_y open_y (Nx+1, Ny)``, and with deformed pores ``V (Nx, Ny)`` (m^3, model note
+    18); ``s p u r_x r_y V`` as float64 whether stored in float32 or
     float64 (:meth:`dtype`), the flags as int8.
     """
 

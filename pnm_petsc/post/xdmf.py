@@ -49,6 +49,8 @@ _NUMBER_TYPES = {("f", 4): "Float", ("f", 8): "Float", ("i", 1): "Char", ("u", 1
                  ("i", 8): "Int", ("u", 8): "UInt"}
 
 CELL_FIELDS = ("s", "p", "trapped")
+#: Cell fields shown where a run has them (``V``: deformed pores, model note 18).
+OPTIONAL_CELL_FIELDS = ("V",)
 POINT_FIELDS = ("u",)
 #: How the deformed node coordinates reach the reader (module docstring).
 GEOMETRIES = ("stored", "function")
@@ -166,6 +168,9 @@ def _grids(run):
             grids[-1][1].append(str(snap.label))
             continue
         meta = {}
+        for k in OPTIONAL_CELL_FIELDS:
+            if k in snap:
+                want[k] = (Nx, Ny)
         for k, shape in want.items():
             if k not in snap:
                 raise RunFileError(f"{run.path!r}: {snap.path} has no {k!r}")
@@ -237,7 +242,7 @@ def _xml(name, Nx, Ny, grids, run_rel, side_rel, geometry="stored"):
             _data_item(geom, f"{side_rel}:/geometry/{snap.name}", (n_points, 2),
                        _GEOMETRY_DTYPE)
         for field, (shape, dtype) in meta.items():
-            cell = field in CELL_FIELDS
+            cell = field in CELL_FIELDS + OPTIONAL_CELL_FIELDS
             att = ET.SubElement(grid, "Attribute", Name=field,
                                 AttributeType="Scalar" if cell else "Vector",
                                 Center="Cell" if cell else "Node")

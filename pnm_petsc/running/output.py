@@ -177,6 +177,8 @@ class RunWriter:
         io.write(self.h5, name, "s", "pore", pores["s"], real)
         io.write(self.h5, name, "p", "pore", pores["p"], real)
         io.write(self.h5, name, "trapped", "pore", pores["trapped"], np.int8)
+        if "V" in pores:  # deformed pores' volumes (model note 18)
+            io.write(self.h5, name, "V", "pore", pores["V"], real)
         io.write(self.h5, name, "u", "node", nodes["u"], real)
         if real.itemsize < 8:
             # float32 snapshots store no radii: they follow from u and r0 by MODEL.md's

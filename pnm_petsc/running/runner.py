@@ -92,11 +92,11 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
         except PnmError as exc:
             # Raised on every rank together (the solvers' decisions are collective).
             summary = sim.summary()
-            error = f"step {sim.step}, t = {sim.t:.6g} s: {exc}"
+            error = stop_text(sim, exc)
             writer.finish(driver, summary, status="failed", error=error)
             if root and verbose:
-                print(f"error at step {sim.step}, t = {sim.t:.6g} s: {exc}\n"
-                      f"(the run file {out} records the steps done)", file=sys.stderr)
+                print(f"{error}\n(the run file {out} records the steps done)",
+                      file=sys.stderr)
             return Outcome(EXIT_RUN_FAILED, summary, error, exc)
         finally:
             control.uninstall()
@@ -117,6 +117,29 @@ def execute(cfg, out, comm, restart=None, progress_every=5.0, argv=(), verbose=T
     finally:
         if clean:
             sim.destroy()
+
+
+def stop_text(sim, exc):
+    """What a run that stopped on ``exc`` says, first the line to act on, then the evidence.
+
+    Parameters
+    ----------
+    sim : Simulation
+        The run, at the step that stopped.
+    exc : PnmError
+        Why; its ``headline``, when it has one, is the first line.
+
+    Returns
+    -------
+    str
+        ``"error at step N, t = T s: <headline>"`` and the evidence on the next line, or
+        the message alone on one line.
+    """
+    where = f"error at step {sim.step}, t = {sim.t:.6g} s"
+    headline = getattr(exc, "headline", None)
+    if headline:
+        return f"{where}: {headline}\ndetails: {exc}"
+    return f"{where}: {exc}"
 
 
 def write_xdmf_quietly(out, verbose=True):

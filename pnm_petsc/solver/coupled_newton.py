@@ -101,7 +101,7 @@ class CoupledNewton:
             # search this is no place to go (a residual it will reject), on every rank
             F.set(1e10 * problem.F0)
             return
-        self.radii.set(r)
+        self.radii.set(r, X.getArray(readonly=True))
         self.pressure.set_radii(self.radii.vec)
         before = self.pressure.active.copy()
         self.residuals += 1

@@ -31,6 +31,10 @@ RELAX_EVERY = 10
 RELAX_MIN = 1.0 / 16.0
 OSCILLATING = SolidDiagnosis.OSCILLATING
 
+#: Deformed pores: solves in a row whose meniscus set flipped back to the one of two
+#: solves before, before the coupled Newton takes the step.
+SET_FLIPS = 4
+
 _CONVERGED, _FALL_BACK = "converged", "fall back"
 
 
@@ -64,6 +68,8 @@ class _Loop:
     """The state of one step's loop between its iterations."""
 
     prev: np.ndarray  # the flowing set of the last pressure solve
+    prev2: np.ndarray | None = None  # the one before (deformed pores: set cycles)
+    flips: int = 0  # consecutive solves whose set is the one of two solves before
     u_start: np.ndarray | None = None  # the solid at the step's start (coupled Newton)
     accel: Anderson | None = None
     ksp: int = 0
@@ -114,6 +120,9 @@ class Coupler:
     def couple(self, state):
         """The staggered loop at the current state; ``state.P_inj`` follows its solves.
 
+        With deformed pores (model note 18) the loop's pressure solves carry the
+        fixed-stress term of :class:`~.volumes.Storage` (it vanishes at the fixed point).
+
         With ``couple_extrapolate`` a mechanics solve that cannot matter is skipped: from
         the third iteration on, the radius change it would make is estimated from the last
         one, scaled by the ratio of the pressure changes that drive them,
@@ -135,6 +144,17 @@ class Coupler:
         PhysicsError
             The solid has no equilibrium, or the loop cannot converge (with why and where).
         """
+        storage = self.pressure.storage
+        if storage is None or self.solid is None:
+            return self._couple(state)
+        storage.start(state)
+        try:
+            return self._couple(state)
+        finally:
+            storage.split = None
+
+    def _couple(self, state):
+        """:meth:`couple`'s loop."""
         cfg = self.cfg
         loop = _Loop(prev=self.pressure.active.copy())
         if self.solid is not None and cfg.couple_newton:  # where the coupled Newton sets out
@@ -146,6 +166,8 @@ class Coupler:
             res = self.pressure.solve(state.P_inj, state.percolated)
             state.P_inj = res.P_inj
             loop.ksp += res.ksp_its
+            if self.pressure.storage is not None:  # deformed pores: the step's length
+                self.pressure.storage.expect(res)
             if self.solid is None:
                 return res, k, loop.ksp, loop.snes
             outcome = self._iterate(loop, res, k)
@@ -161,6 +183,8 @@ class Coupler:
         cfg = self.cfg
         active = self.pressure.active
         set_changed = self.mpi.allreduce(bool((active != loop.prev).any()), op=MPI.LOR)
+        if self.pressure.storage is not None and self._set_cycles(loop, active, set_changed):
+            return _FALL_BACK
         loop.prev = active.copy()
         if self._extrapolated(loop, res, set_changed):
             return _CONVERGED
@@ -183,11 +207,22 @@ class Coupler:
             # equilibrium and plain iteration from there.
             loop.x, loop.g_eq = self._unmix(loop.accel, loop.g_eq), None
             return None
-        r_new, self.radii.h = self.solid.radii(self.radii.r0)
+        try:
+            r_new, self.radii.h = self.solid.radii(self.radii.r0)
+        except PhysicsError:
+            if self.pressure.storage is None or not cfg.couple_newton:
+                raise
+            # Deformed pores: an iterate's storage pressure pushed the solid past a
+            # physical limit; the coupled Newton, whose trials are checked, takes the step.
+            self.solid.u.setArray(loop.u_before)
+            return _FALL_BACK
+        before = loop.change
         loop.change = self.mpi.allreduce(
             float(np.max(np.abs(r_new - self.radii.r), initial=0.0)), op=MPI.MAX) / cfg.rbar
-        self.radii.set(r_new)
-        if loop.change < cfg.couple_rtol and not set_changed:
+        if self.pressure.storage is not None and before is not None and loop.change > before:
+            self.pressure.storage.stiffen()  # the split overshoots: a larger beta
+        self.radii.set(r_new, self.solid.u.getArray(readonly=True))
+        if loop.change < cfg.couple_rtol and not set_changed and self._volumes_settled():
             return _CONVERGED
         if k == 1 and loop.change < cfg.couple_lag:
             # The staggered step (couple_lag > 0, docs/model-notes.md note 17): the radii
@@ -209,10 +244,29 @@ class Coupler:
             dp = self.mpi.allreduce(float(np.max(np.abs(res.p - loop.p_last), initial=0.0)),
                                     op=MPI.MAX)
             if (self.cfg.couple_extrapolate and not set_changed and loop.dp_last is not None
-                    and predicted_change(loop.change, loop.dp_last, dp) < self.cfg.couple_rtol):
+                    and predicted_change(loop.change, loop.dp_last, dp) < self.cfg.couple_rtol
+                    and self._volumes_settled()):
                 return True
         loop.p_last, loop.dp_last = res.p, dp
         return False
+
+    def _set_cycles(self, loop, active, set_changed):
+        """Deformed pores: whether the meniscus set has flipped between the same two sets
+        for ``SET_FLIPS`` solves (a meniscus that flows moves the solid, and the storage
+        of that move stops it): the loop has no fixed point to find, the coupled Newton
+        is handed the step (model note 18)."""
+        back = (set_changed and loop.prev2 is not None and not self.mpi.allreduce(
+            bool((active != loop.prev2).any()), op=MPI.LOR))
+        loop.flips = loop.flips + 1 if back else 0
+        loop.prev2 = loop.prev
+        return self.cfg.couple_newton and loop.flips >= SET_FLIPS
+
+    def _volumes_settled(self):
+        """Deformed pores: the volumes are part of the fixed point, with the same test as
+        the radii (each pore's volume change over the step moved by less than
+        ``couple_rtol Vp`` between the last two solves)."""
+        storage = self.pressure.storage
+        return storage is None or storage.change < self.cfg.couple_rtol
 
     def _relax_if_stuck(self, loop, stuck, k):
         """Still far from a fixed point after RELAX_EVERY iterations: the loop overshoots
@@ -270,7 +324,7 @@ class Coupler:
             if accel is not None:
                 accel.reset()
             return g, None
-        self.radii.set(r)
+        self.radii.set(r, mixed)
         return mixed, g
 
     def _unmix(self, accel, g):
@@ -289,19 +343,25 @@ class Coupler:
         cfg = self.cfg
         newton = ""
         if cfg.couple_newton:
+            if self.pressure.storage is not None:
+                # the coupled Newton's residual is the coupled balance itself: plain solves
+                self.pressure.storage.split = None
             solved, res, its, newton = self._coupled_newton(state, loop)
             if solved:
                 return res, k + its, loop.ksp, loop.snes
         if loop.no_solid is not None:
             raise PhysicsError(messages.solid_without_equilibrium(
-                state.step, self.solid.mindlin, loop.no_solid, newton))
+                state.step, self.solid.mindlin, loop.no_solid, newton),
+                headline=messages.soft_stop_headline(state.step, cfg, "the solid's Newton"))
         self.record.couple_maxed += 1
         # A loop that cycles on a node no spring holds would only go on from a state that is
         # no equilibrium: stop and say why (README model note 12).
         why = self.solid.cycle_diagnosis(loop.u_before, loop.change)
         if why:
             raise PhysicsError(messages.loop_cannot_converge(state.step, loop.omega, why,
-                                                             newton))
+                                                             newton),
+                               headline=messages.soft_stop_headline(
+                                   state.step, cfg, "the coupling loop"))
         if self.mpi.rank == 0:
             warnings.warn(messages.loop_at_max_it(state.step, cfg.couple_max_it, loop.change,
                                                   loop.accel, newton), stacklevel=3)

@@ -9,7 +9,7 @@ import numpy as np
 #: Pore fields ``(Nx, Ny)``, node fields ``(Nx+1, Ny+1, 2)`` and the x- and y-edge
 #: components of the node fields ``r`` and ``open``: ``r_x``/``open_x`` ``(Nx, Ny+1)``,
 #: ``r_y``/``open_y`` ``(Nx+1, Ny)``.
-PORE_FIELDS = ("s", "p", "trapped", "t_invaded", "invaded")
+PORE_FIELDS = ("s", "p", "trapped", "t_invaded", "invaded", "V")
 NODE_FIELDS = ("u", "r", "r0", "open")
 EDGE_FIELDS = ("r_x", "r_y", "open_x", "open_y")
 #: Fields that are 0/1 flags (int8 when gathered).
@@ -26,10 +26,10 @@ def check_names(names):
 
 def owned(sim):
     """This rank's blocks: ``(pores, nodes)``, pore arrays ``(nx, ny)`` and node arrays
-    ``(2, nnx, nny)`` (the snapshot's fields, the invasion times, the invaded mask and the
-    initial radii)."""
+    ``(2, nnx, nny)`` (the snapshot's fields, the invasion times, the invaded mask, the pore
+    volumes and the initial radii)."""
     pores, nodes = sim.fields()
-    pores = {**pores, "t_invaded": sim.state.t_invaded,
+    pores = {**pores, "t_invaded": sim.state.t_invaded, "V": sim.state.V,
              "invaded": sim.state.invaded.astype(np.int8)}
     return pores, {**nodes, "r0": sim.radii.r0}
 

@@ -10,6 +10,32 @@ measured; none computes anything. The sentences that locate a node or a contact 
 LAM_MIN = 1e-3
 
 
+def soft_stop_headline(step, cfg, what):
+    """The one line a stop of the coupling on a soft solid starts with: what stopped and
+    the option to try first (the evidence follows it).
+
+    Parameters
+    ----------
+    step : int
+        The step that stopped.
+    cfg : Config
+        The run's keys: the option offered is the first of the remedies not already on.
+    what : str
+        What found no solution (``"the coupling loop"``, ``"the solid's Newton"``).
+    """
+    if not cfg.couple_anderson:
+        hint = "try --set couple_anderson=10 (Anderson mixing of the loop)"
+    elif not cfg.couple_newton:
+        hint = "try --set couple_newton=true (the coupled Newton past the loop)"
+    elif cfg.contact == "normal":
+        hint = ("try --set contact=mindlin (its shear stiffness holds the particles the "
+                "axial model leaves loose in open gaps), or a stiffer solid (E_star)")
+    else:
+        hint = "try a stiffer solid (E_star) or a lower rate (q)"
+    return (f"{what} found no equilibrium of pressure and solid at step {step} "
+            f"(E* = {cfg.E_star:g} Pa): {hint}; the evidence follows")
+
+
 def rate_unresolved(step, q, P_inj):
     """No flowing meniscus has a positive drive: nothing would ever fill."""
     return (f"step {step}: q = {q:.3g} m3/s is below what the pressure solve "
@@ -109,4 +135,4 @@ def path_end(lam, rates, weakest, switches):
 
 __all__ = ["LAM_MIN", "batch_held_back", "branch_end", "loop_at_max_it",
            "loop_cannot_converge", "newton_failed", "path_end", "rate_unresolved",
-           "solid_without_equilibrium"]
+           "soft_stop_headline", "solid_without_equilibrium"]

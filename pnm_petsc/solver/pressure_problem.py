@@ -98,6 +98,12 @@ class PressureProblem:
         self.g_ref = 4.0 * float(conductance(cfg.rbar, max(cfg.mu_in, cfg.mu_def), 2 * cfg.a))
         self.dirty = True
         self.kind = None
+        # Storage of deformed pores (set_storage): volume changes, 1/dt, held pores' part.
+        self.store, self.store_tau, self.store_held = None, 0.0, 0.0
+        # its fixed-stress split: beta tau / g_ref per free pore, beta p_last tau / g_ref,
+        # and the held pores' total beta tau and P_inj of the last solve
+        self.split_diag = self.split_rhs = None
+        self.split_held, self.split_P = 0.0, 0.0
 
     # ------------------------------------------------------------------ state
     def set_state(self, kind, s, p_trapped):
@@ -141,6 +147,33 @@ class PressureProblem:
         self.Pc = entry_pressure(self.r, cfg.sigma, cfg.theta)
         self.conductances()
 
+    def set_storage(self, dV, dt, beta=None, last=None):
+        """Storage of the step (``pore_volume = "deformed"``): each owned pore's volume
+        change ``dV`` (m^3) over a step of ``dt`` s is drawn from (or pushed into) its
+        throats at the rate ``dV / dt``; the pores held at ``P_inj`` take theirs from the
+        injection. ``dV = None``: no storage. Collective (the held pores' totals).
+
+        ``beta`` (owned compliances, m^3/Pa) and ``last = (p, P_inj)`` of the loop's last
+        solve add the fixed-stress term ``beta (p - p_last) / dt`` to every free pore's
+        balance and ``sum beta (P_inj - P_last) / dt`` over the held ones to the rate
+        (:class:`~.volumes.Storage`); None: a plain solve.
+        """
+        self.store = dV
+        self.store_tau = tau = 0.0 if dV is None else 1.0 / dt
+        held_mask = self.kind == HELD_INJ
+        held = [0.0 if dV is None else float(dV[held_mask].sum()),
+                0.0 if beta is None else float(beta[held_mask].sum())]
+        self.store_held, beta_held = self.lat.mpi.allreduce(np.array(held)).tolist()
+        if beta is None:
+            self.split_diag = self.split_rhs = None
+            self.split_held = self.split_P = 0.0
+        else:
+            p_last, self.split_P = last
+            self.split_diag = beta * (tau / self.g_ref)
+            self.split_rhs = self.split_diag * p_last
+            self.split_held = beta_held * tau
+        self.dirty = True
+
     def set_active(self, active):
         """A new set of flowing menisci (the matrix is assembled again at the next use)."""
         self.active = active
@@ -155,6 +188,8 @@ class PressureProblem:
         free = self.free_row
         gc = np.where(cond & free[None], g, 0.0)
         diag = np.where(free, gc.sum(axis=0), 1.0)
+        if self.split_diag is not None:
+            diag = np.where(free, diag + self.split_diag, 1.0)
         off = np.where(self.nb_free, -gc, 0.0)
         self._stencil.set_values(np.concatenate([diag[None], off]).reshape(5, -1, order="F").T)
 
@@ -165,6 +200,11 @@ class PressureProblem:
         flowing = self.meniscus & self.active
         sign = np.where(self.inv_c, 1.0, -1.0)
         src = np.where(flowing & free[None], sign * meniscus_source(g, self.Pc), 0.0).sum(axis=0)
+        if self.store is not None:
+            # a growing pore draws its storage rate dV/dt from its throats
+            src = src - self.store * (self.store_tau / self.g_ref)
+            if self.split_rhs is not None:
+                src = src + self.split_rhs
         rhs_psi = np.where(free, src, np.where(kc == TRAPPED, self.p_trapped, 0.0))
         nx, ny = self.lat.nx, self.lat.ny
         grid_view(self.b_phi.getArray(), 1, nx, ny)[...] = rhs_phi

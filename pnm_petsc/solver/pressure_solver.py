@@ -78,6 +78,8 @@ class PressureSolver:
         self.phi, self.psi = da.createGlobalVec(), da.createGlobalVec()
         self.phi.set(0.0)
         self.psi.set(0.0)
+        #: Deformed pores: the :class:`~.volumes.Storage` each solve takes its source from.
+        self.storage = None
         self.ksp = self._make_ksp()
         self._phi_current = False
         opts = PETSc.Options("pressure_")
@@ -295,7 +297,11 @@ class PressureSolver:
         PhysicsError
             No flow path from the inlet, or a sealed cluster no meniscus of which can move.
         """
-        q, pr = self.cfg.q, self.problem
+        pr = self.problem
+        if self.storage is not None:
+            self.storage.apply(pr)
+        # the pores held at P_inj keep their own storage out of the injection
+        q = self.cfg.q - pr.store_held * pr.store_tau
         self._ksp_its = self._solves = self._set_its = 0
         P = float(P_guess)
         Q = float("nan")
@@ -304,11 +310,15 @@ class PressureSolver:
         while newton < NEWTON_MAX_IT:
             newton += 1
             n_active = pr.n_flowing()
-            if n_active == 0 and not percolated:
+            # (a sealed cluster, but with the held pores' fixed-stress term the rate is met
+            # by their growth: no pumping to the weakest meniscus then)
+            if n_active == 0 and not percolated and not pr.split_held:
                 P = pr.seal_pressure(self.phi_f, self.psi_f)
                 self._converge_set(P)
                 continue
             Q1, Qpsi = pr.flow(self.phi_f, self.psi_f)
+            if pr.split_held:  # the held pores' fixed-stress term (see set_storage)
+                Q1, Qpsi = Q1 + pr.split_held, Qpsi - pr.split_held * pr.split_P
             if Q1 <= 0.0:
                 raise PhysicsError(f"no flow path from the inlet (Q1 = {Q1:.3e})")
             Q = P * Q1 + Qpsi

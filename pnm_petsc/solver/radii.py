@@ -27,6 +27,8 @@ class Radii:
         Initial and current radii of the owned edges ``(2, nnx, nny)``.
     vec : PETSc.Vec
         The node vector holding ``r`` (for ghost exchange).
+    u : ndarray or None
+        The displacement the radii are of (None: the undeformed solid).
     h : ndarray or None
         Contractions of the solid's last equilibrium (``nan`` where an edge does not
         exist); None before the first solve of the solid.
@@ -37,17 +39,21 @@ class Radii:
         self.r0 = initial_radii(lattice, cfg.seed, cfg.lam, cfg.rbar)
         self.vec = lattice.node_da.createGlobalVec()
         self.h = None
+        self._keep_u = cfg.pore_volume == "deformed"  # only deformed pores need it
         self.set(self.r0)
 
-    def set(self, r):
-        """Make ``r`` the current radii (the array is kept, not copied)."""
+    def set(self, r, u=None):
+        """Make ``r`` the current radii (the array is kept, not copied), those of the
+        displacement ``u`` (owned node array, copied; None: the undeformed solid), whose
+        pore volumes deformed pores take (:class:`~.volumes.Storage`)."""
         self.r = r
         grid_view(self.vec.getArray(), 2, self.lat.nnx, self.lat.nny)[...] = r
+        self.u = None if u is None or not self._keep_u else np.array(u, copy=True)
 
     def follow(self, solid):
         """The radii of the solid's equilibrium, with its physical-limit checks."""
         r, self.h = solid.radii(self.r0)
-        self.set(r)
+        self.set(r, solid.u.getArray(readonly=True))
 
     def open_contacts(self):
         """Owned ``(2, nnx, nny)`` mask of open springs (``h <= 0``)."""
@@ -57,12 +63,21 @@ class Radii:
             return self.h <= 0.0
 
     def checkpoint(self):
-        """``(scalars, fields)`` of a checkpoint."""
-        return {}, {"r": ("node", self.r, np.float64)}
+        """``(scalars, fields)`` of a checkpoint (with deformed pores, the displacement
+        the radii are of too)."""
+        fields = {"r": ("node", self.r, np.float64)}
+        if self._keep_u:
+            u = np.zeros_like(self.r) if self.u is None else grid_view(
+                self.u, 2, self.lat.nnx, self.lat.nny)
+            fields["u_of_r"] = ("node", u, np.float64)
+        return {}, fields
 
     def restore(self, ck):
         """Load the radii :meth:`checkpoint` saved (a :class:`~.checkpoint.CheckpointFile`)."""
         self.set(ck.field("r", "node"))
+        if self._keep_u:
+            u = np.asarray(ck.field("u_of_r", "node"), dtype=float)
+            self.u = u.reshape(-1, order="F").copy()
 
     def destroy(self):
         """Free the PETSc vector."""

@@ -144,7 +144,7 @@ def measure_step(state, radii, solid, res, dt, its, ksp, snes, flux_error):
     """
     cfg, mpi = state.cfg, state.lat.mpi
     s_total = mpi.allreduce(float(state.s.sum()))
-    inj = s_total - 4.0
+    held = (s_total - 4.0) * cfg.Vp if not state.deformed else state.invading_volume()
     volume = cfg.q * state.t
     n_open = mpi.allreduce(float(np.count_nonzero(radii.open_contacts())))
     u_max, u_mean = solid.displacement_stats() if solid is not None else (0.0, 0.0)
@@ -155,7 +155,7 @@ def measure_step(state, radii, solid, res, dt, its, ksp, snes, flux_error):
         S=s_total / state.n_pores, n_invaded=int(counts[0]),
         n_trapped=int(counts[1]), n_open=int(n_open), n_active=res.n_active,
         u_max=u_max, u_mean=u_mean, coupling_its=its, ksp_its=ksp, snes_its=snes,
-        volume_error=abs(inj * cfg.Vp + state.V_out - volume) / volume,
+        volume_error=abs(held + state.V_out - volume) / volume,
         flux_error=flux_error, V=res.v_num / res.v_den if res.v_den > 0 else 0.0,
     )
 

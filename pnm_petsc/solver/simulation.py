@@ -25,6 +25,7 @@ from .solid_problem import SolidProblem
 from .solid_solver import SolidSolver
 from .state import InvasionState
 from .steprule import step_rule
+from .volumes import Storage
 
 
 class Simulation:
@@ -62,6 +63,10 @@ class Simulation:
         self.coupler = Coupler(cfg, self.pressure, self.solid, self.radii, self.record)
         self.pressure.set_state(self.state.kind, self.state.s, self.state.p_trapped)
         self.rule = step_rule(cfg, lat.mpi)
+        self.storage = None
+        if self.state.deformed:  # pore volumes that follow the solid (model note 18)
+            self.storage = Storage(lat, cfg, self.radii, self.state, self.rule)
+            self.pressure.storage = self.storage
         self.percolated_now = False
         self.destroyed = False
 
@@ -151,6 +156,7 @@ class Simulation:
     def checkpoint_pieces(self):
         """The pieces whose state a checkpoint holds (see :mod:`.checkpoint`)."""
         pieces = [self.state, self.record, self.radii, self.pressure, self.clock]
+        pieces += [self.storage] if self.storage is not None else []
         return pieces + ([self.solid] if self.solid is not None else [])
 
     def checkpoint_state(self):
@@ -169,8 +175,9 @@ class Simulation:
         """
         st = self.state
         with checkpoint.CheckpointFile(path, self.lat) as ck:
-            for piece in (st, self.record, self.radii, self.clock):
-                piece.restore(ck)
+            for piece in (st, self.record, self.radii, self.clock, self.storage):
+                if piece is not None:
+                    piece.restore(ck)
             self.record.restore_series(ck.h5)
             if self.solid is not None:
                 self.solid.restore(ck)
@@ -191,6 +198,8 @@ class Simulation:
             nodes["u"] = np.zeros_like(radii.r)
         st = self.state
         pores = dict(s=st.s, p=st.p, trapped=st.trapped.astype(np.int8))
+        if st.deformed:
+            pores["V"] = st.V
         return pores, nodes
 
     def destroy(self):
@@ -203,6 +212,8 @@ class Simulation:
         self.destroyed = True
         self.coupler.destroy()
         self.pressure.destroy()
+        if self.storage is not None:
+            self.storage.destroy()
         if self.solid is not None:
             self.solid.destroy()
         self.radii.destroy()

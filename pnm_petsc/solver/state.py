@@ -38,6 +38,11 @@ class InvasionState:
     ----------
     kind, s, p, p_trapped, t_invaded : ndarray
         Owned ``(nx, ny)`` pore arrays (see :data:`FREE` ...).
+    V : ndarray
+        Owned pore volumes (m^3): ``Vp`` for good unless ``pore_volume = "deformed"``,
+        then those of the solid at the end of the last step (docs/model-notes.md note 18).
+    deformed : bool
+        Whether the volumes follow the solid.
     inlet : ndarray of bool
         The four pores at the centre, invaded from the start (MODEL.md section 4).
     t, step, P_inj, V_out, percolated
@@ -55,6 +60,9 @@ class InvasionState:
         self.p = np.zeros((nx, ny))
         self.p_trapped = np.zeros((nx, ny))
         self.t_invaded = np.where(self.inlet, 0.0, np.inf)
+        self.deformed = cfg.pore_volume == "deformed" and cfg.mechanics
+        self.V = np.full((nx, ny), cfg.Vp)
+        self._fields = FIELDS + ((("V", np.float64),) if self.deformed else ())
         self.t = 0.0
         self.step = 0
         self.P_inj = 0.0
@@ -76,15 +84,26 @@ class InvasionState:
         """Pores of the whole network."""
         return self.cfg.Nx * self.cfg.Ny
 
+    def invading_volume(self):
+        """Invading fluid injected so far and still held, ``sum s V - 4 Vp`` (m^3, global;
+        the inlet's four pores were full at the start)."""
+        mpi = self.lat.mpi
+        if not self.deformed:
+            return (mpi.allreduce(float(self.s.sum())) - 4.0) * self.cfg.Vp
+        return mpi.allreduce(float((self.s * self.V).sum())) - 4.0 * self.cfg.Vp
+
     @property
     def pv(self):
         """Injected pore volumes ``q t / (Nx Ny Vp)``."""
         return self.cfg.q * self.t / (self.n_pores * self.cfg.Vp)
 
     # ------------------------------------------------------------------ changes
-    def advance(self, s, dt, outflow):
-        """A fill of ``dt`` seconds: the new saturations, and ``outflow`` (m^3/s) out."""
+    def advance(self, s, dt, outflow, V=None):
+        """A fill of ``dt`` seconds: the new saturations, ``outflow`` (m^3/s) out and (with
+        deformed pores) the volumes at the step's end."""
         self.s = s
+        if V is not None:
+            self.V = V
         self.t += dt
         self.V_out += outflow * dt
 
@@ -117,7 +136,8 @@ class InvasionState:
         """``(scalars, fields)`` of a checkpoint: fields map a name to ``(kind, owned
         values, dtype)`` (see :class:`pnm_petsc.solver.fieldio.FieldIO`)."""
         scalars = {k: getattr(self, k) for k in SCALARS}
-        return scalars, {name: ("pore", getattr(self, name), dtype) for name, dtype in FIELDS}
+        return scalars, {name: ("pore", getattr(self, name), dtype)
+                         for name, dtype in self._fields}
 
     def restore(self, ck):
         """Load what :meth:`checkpoint` saved from a :class:`~.checkpoint.CheckpointFile`."""
@@ -125,7 +145,7 @@ class InvasionState:
         self.t, self.step = float(scalars["t"]), int(scalars["step"])
         self.P_inj, self.V_out = float(scalars["P_inj"]), float(scalars["V_out"])
         self.percolated = bool(scalars["percolated"])
-        for name, _ in FIELDS:
+        for name, _ in self._fields:
             getattr(self, name)[...] = ck.field(name, "pore")
 
 

@@ -73,9 +73,13 @@ class StepRule:
     def fill_and_invade(self, state, res, pressure):
         """One fill under ``res`` and its invasion: ``(dt, flux_error, new, invaded,
         percolating)`` (the last two over all ranks); the pressure is given the new
-        state."""
-        s, dt, outflow, full, flux_error = self.fill(state.s, res, state.t, state.step)
-        state.advance(s, dt, outflow)
+        state. Deformed pores (``pressure.storage``) fill at their storage rates."""
+        storage = pressure.storage
+        rates = storage.rates(res) if storage is not None else None
+        s, dt, outflow, full, flux_error = self.fill(
+            state.s, res, state.t, state.step, state.V if rates is not None else None,
+            rates)
+        state.advance(s, dt, outflow, None if rates is None else self.volumes_after)
         new, invaded, percolating = self.invade(state, full)
         pressure.set_state(state.kind, state.s, state.p_trapped)
         return dt, flux_error, new, invaded, percolating
@@ -91,8 +95,15 @@ class StepRule:
             state.update_trapping()
         return new, bool(flags[0]), bool(flags[1])
 
-    def fill(self, s, res, t, step):
+    def fill(self, s, res, t, step, V0=None, rates=None):
         """Advance the saturations ``s`` by one step under the fluxes of a pressure solve.
+
+        With deformed pores (``V0`` and ``rates`` given, docs/model-notes.md note 18) each
+        pore's volume grows at its storage rate over the step, ``V = V0 + rate t``; the
+        invading fluid of a filling pore grows at its inflow ``F``, so it is full after
+        ``(1 - s) V0 / (F - rate)``, and ``s = (s V0 + F dt) / (V0 + rate dt)``; invaded
+        pores stay full. The fluxes are projected onto what the injection leaves after the
+        invaded pores' storage, so that ``sum s V + V_out = q t + 4 Vp`` to round-off.
 
         Parameters
         ----------
@@ -105,6 +116,9 @@ class StepRule:
             Time at the start of the step.
         step : int
             Steps done (for messages).
+        V0, rates : ndarray, optional
+            Deformed pores: owned volumes at the step's start (m^3) and their rates of
+            change (m^3/s).
 
         Returns
         -------
@@ -117,30 +131,100 @@ class StepRule:
         full : ndarray of bool
             Pores full at the end of the step.
         flux_error : float
-            ``|sum F + outflow - q| / q`` before the projection.
+            ``|sum F + outflow - q| / q`` (less the invaded pores' storage) before the
+            projection.
+
+        With deformed pores the volumes at the step's end are left in
+        ``self.volumes_after``.
         """
         cfg = self.cfg
-        Vp, q = cfg.Vp, cfg.q
+        F, outflow, flux_error, net, filling, tau, rates = self.fill_times(s, res, step, V0,
+                                                                         rates)
+        dt = min(self._fill_dt(tau), cfg.dt_max, self.stop_dt(t))
+        if not np.isfinite(dt) or dt <= 0:
+            raise PhysicsError(f"step {step}: no time step possible (dt = {dt})")
+        if rates is None:
+            s = s + F * dt / cfg.Vp
+            full = filling & (tau <= dt * (1.0 + FILL_TIE))
+            dt = self._place_excess(s, full, filling, F, dt)
+            return s, dt, outflow, full, flux_error
+        W = s * V0 + F * dt  # invading fluid held, filling pores
+        full = filling & (tau <= dt * (1.0 + FILL_TIE))
+        dt, W = self._place_volume(W, s, V0, rates, full, filling, F, net, dt)
+        #: the deformed pores' volumes at the step's end
+        self.volumes_after = V0 + rates * dt
+        s = np.where(s >= 1.0, 1.0, W / self.volumes_after)
+        s[full] = 1.0
+        return s, dt, outflow, full, flux_error
+
+    def fill_times(self, s, res, step, V0=None, rates=None):
+        """The fluxes of ``res`` projected onto the rate, and when each pore would be full
+        under them (:meth:`fill`'s arguments): ``(F, outflow, flux_error, net, filling,
+        tau, rates)``, ``net`` the rate at which a pore's room closes, ``tau`` its fill time
+        (``inf`` for pores not filling), ``rates`` the storage rates (projected onto the
+        rate when the invaded pores' growth takes all of it)."""
+        cfg = self.cfg
+        q = cfg.q
         F, outflow = res.fill_flux, res.outflow
+        if rates is not None:
+            # the injection the invaded pores' own growth leaves to the menisci and outlet
+            q = q - self._sum(rates[s >= 1.0].sum())
         total = self._sum(F.sum()) + outflow
-        flux_error = abs(total - q) / q
+        flux_error = abs(total - q) / cfg.q
+        if total <= 0.0 and rates is not None:
+            # No meniscus flows: the invaded pores' growth takes the whole injection (a
+            # cavity inflating); their rates are projected onto it, nothing fills.
+            inv = s >= 1.0
+            grow = self._sum(rates[inv].sum())
+            if grow > 0.0:
+                rates = np.where(inv, rates * (cfg.q / grow), rates)
+                zero = np.zeros_like(F)
+                return zero, 0.0, abs(grow - cfg.q) / cfg.q, zero - rates, zero > 0, \
+                    np.full_like(F, np.inf), rates
         if total <= 0.0:
-            raise PhysicsError(messages.rate_unresolved(step, q, res.P_inj))
+            raise PhysicsError(messages.rate_unresolved(step, cfg.q, res.P_inj))
         # Project the solver's round-off out of the fluxes so that volume balances exactly.
         scale = q / total if total > 0 else 1.0
         F = F * scale
         outflow = outflow * scale
-        filling = F > 0
+        if rates is None:
+            room, net = (1.0 - s) * cfg.Vp, F
+            filling = (F > 0) & (net > 0)
+        else:
+            # a pore fills by inflow, or by shrinking around the invading fluid it holds
+            room, net = (1.0 - s) * V0, F - rates
+            filling = (net > 0) & ((F > 0) | (s > 0)) & (s < 1.0)
         with np.errstate(divide="ignore"):
-            tau = np.where(filling, (1.0 - s) * Vp / np.where(filling, F, 1.0), np.inf)
-        dt_fill = self._fill_dt(tau)
-        dt = min(dt_fill, cfg.dt_max, self.stop_dt(t))
-        if not np.isfinite(dt) or dt <= 0:
-            raise PhysicsError(f"step {step}: no time step possible (dt = {dt})")
-        s = s + F * dt / Vp
-        full = filling & (tau <= dt * (1.0 + FILL_TIE))
-        dt = self._place_excess(s, full, filling, F, dt)
-        return s, dt, outflow, full, flux_error
+            tau = np.where(filling, room / np.where(filling, net, 1.0), np.inf)
+        return F, outflow, flux_error, net, filling, tau, rates
+
+    def _place_volume(self, W, s0, V0, rates, full, filling, F, net, dt):
+        """:meth:`_place_excess` for deformed pores, on invading volumes ``W`` (``s0`` the
+        saturations at the step's start): the full pores keep their volume at the step's
+        end, what they over- or undershoot goes to the other filling pores pro rata to their
+        inflow, or, when none is left, the step ends when the last of them is full (their
+        room closes at ``net``); returns ``(dt, W)``."""
+        for _ in range(PLACE_ROUNDS):
+            V1 = V0 + rates * dt
+            excess = self._sum((W - V1)[full].sum())
+            W = np.where(full, V1, W)
+            others = filling & ~full
+            inflow = self._sum(F[others].sum())
+            if inflow <= 0.0:
+                # every filling pore is full: the step ends when the last one is, at
+                # sum room / sum net over them (their invading fluid is all that flowed)
+                room = self._sum(((1.0 - s0) * V0)[filling].sum())
+                closing = self._sum(net[filling].sum())
+                if excess == 0.0 or closing <= 0.0:
+                    return dt, W
+                dt = room / closing
+                return dt, np.where(full, V0 + rates * dt, W)
+            W = np.where(others, W + excess * F / inflow, W)
+            over = others & (W >= V1)
+            if not self.mpi.allreduce(bool(over.any()), op=MPI.LOR):
+                return dt, W
+            full |= over
+        raise PhysicsError("overshoot redistribution did not settle")
 
     def _kth_smallest(self, tau, k):
         if k == 1:

@@ -42,7 +42,17 @@ def parse(argv):
                    help="exit with status 1 if any check fails")
     p.add_argument("--only", default="", metavar="CHECK,...",
                    help=f"run only these checks, of: {', '.join(CHECKS)}")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a configuration key for every run of the checks, over the checks' "
+                        "own (e.g. pore_volume=deformed; write the report elsewhere, --out)")
     args = p.parse_args(ours)
+    from ..model.config import Config, ConfigError, parse_override
+
+    try:
+        args.overrides = dict(parse_override(item) for item in args.set)
+        Config.from_dict(args.overrides)  # checked before MPI work starts
+    except (ConfigError, ValueError) as exc:
+        p.error(f"--set: {exc}")
     only = [c.strip() for c in args.only.split(",") if c.strip()]
     bad = [c for c in only if c not in CHECKS]
     if bad:
@@ -62,6 +72,8 @@ def _meta(args, world, wall):
     from ..running.provenance import _git_commit, now
 
     mode = _mode(args)
+    if args.overrides:
+        mode += "; every run with " + ", ".join(f"{k} = {v}" for k, v in args.overrides.items())
     return dict(title="pnm_petsc verification and validation report (issue #8)", mode=mode,
                 ranks=world.size, commit=_git_commit()[:12], date=now(), wall_s=wall,
                 petsc_options=" ".join(f"-{k} {v}".rstrip() for k, v in
@@ -104,7 +116,8 @@ def run(args):
         for name in names:
             if root:
                 print(f"[verify] check {name}: {mods[name].TITLE} ...", flush=True)
-            tasks += [dataclasses.replace(t, key=f"{name}:{t.key}")
+            tasks += [dataclasses.replace(t, key=f"{name}:{t.key}", cfg=None if t.cfg is None
+                                          else {**t.cfg, **args.overrides})
                       for t in mods[name].plan(dict(table[name]))]
         per_check = {name: {} for name in names}
         for key, res in run_tasks(tasks, label="+".join(names)).items():

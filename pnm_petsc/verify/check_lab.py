@@ -5,6 +5,14 @@ gradually rising for oil into water, and deformation near the inlet for oil only
 patterns are compared at 48 mm from the inlet: at ``2a = 1.18 mm`` a side of 80 pores is
 94.4 mm, so the outer ring (47.2 mm from the centre) is reached first and the pattern
 at percolation is the one shown; deformation is measured within 48 mm of the inlet.
+
+Both again with ``pore_volume = "deformed"`` (docs/model-notes.md note 18), and oil on a
+rigid solid (E* = 50 MPa) with both options: the publication's limitation ("a sharp
+pressure drop is observed in the experiment ... not captured in the simulation") put to
+the test. The criteria were written down before the runs: volume balance to 1e-10 with
+deformed pores; on the rigid solid no early drop beyond the fixed pores' own and
+``P_inj(PV)`` within 1 %; on the soft one the largest early drop of each option (its size,
+``t/T_p`` and ``PV``) is reported, not judged.
 """
 
 import os
@@ -12,7 +20,14 @@ import os
 import numpy as np
 
 from . import figures as F
-from .measures import linear_slope, node_distance, pore_distance, value_at
+from .measures import (
+    early_drop,
+    linear_slope,
+    node_distance,
+    pore_distance,
+    relative_l2,
+    value_at,
+)
 from .report import CheckResult, fmt
 from .runs import Task
 from .sizes import estimate_s
@@ -21,6 +36,14 @@ NAME, TITLE = "lab", "Laboratory cell: water and mineral oil into water"
 RADIUS_M = 48e-3
 FLAT_MAX, RISE_MIN, DEFORM_RATIO = 0.1, 0.2, 10.0
 CASES = {"water": "validation-water", "oil": "validation-oil"}
+#: Deformed pores (model note 18): the runs and what they are judged by.
+BALANCE_MAX = 1e-10  # max volume_error of a deformed run
+EARLY = 0.2  # an early drop: within t <= EARLY T_p
+RIGID_E, RIGID_DROP, RIGID_L2 = 50e6, 0.01, 0.01
+DEFORMED = {"water-deformed": ("validation-water", {}),
+            "oil-deformed": ("validation-oil", {}),
+            "oil-rigid": ("validation-oil", {"E_star": RIGID_E, "pore_volume": "fixed"}),
+            "oil-rigid-deformed": ("validation-oil", {"E_star": RIGID_E})}
 
 
 def _post(res):
@@ -30,18 +53,30 @@ def _post(res):
     umag = np.hypot(f["u"][0], f["u"][1])
     near = node_distance(N, N, a) <= RADIUS_M
     front = pore_distance(N, N)[f["invaded"]].max() * 2 * a
-    return dict(mask=f["invaded"], umag=umag, u48=float(umag[near].max(initial=0.0)),
-                front_m=float(front), a=a)
+    out = dict(mask=f["invaded"], umag=umag, u48=float(umag[near].max(initial=0.0)),
+               front_m=float(front), a=a)
+    if "V" in f:
+        out["V_ratio"] = f["V"] / res["Vp"]
+    return out
 
 
 def plan(sz):
-    """Two runs, one per fluid pair."""
+    """Two runs, one per fluid pair; both again with deformed pores; oil on a rigid solid
+    with either."""
     N = sz["N"]
-    return [Task(tag, cfg=dict(case=case, Nx=N, Ny=N, snapshot_pv=0.0),
-                 fields=("invaded", "u"), post=_post,
-                 cost=estimate_s(N, 0.6, mechanics=True) * (2.0 if tag == "oil" else 1.0),
-                 series=("t", "P_inj", "u_max", "volume_error"))
-            for tag, case in CASES.items()]
+    tasks = [Task(tag, cfg=dict(case=case, Nx=N, Ny=N, snapshot_pv=0.0),
+                  fields=("invaded", "u"), post=_post,
+                  cost=estimate_s(N, 0.6, mechanics=True) * (2.0 if tag == "oil" else 1.0),
+                  series=("t", "PV", "P_inj", "u_max", "volume_error"))
+             for tag, case in CASES.items()]
+    for tag, (case, keys) in DEFORMED.items():
+        cfg = dict(case=case, Nx=N, Ny=N, snapshot_pv=0.0, pore_volume="deformed") | keys
+        # measured: deformed oil 326 s against about 150 s fixed (80 x 80, 1 rank)
+        cost = estimate_s(N, 0.6, mechanics=True) * (4.0 if tag == "oil-deformed" else 1.0)
+        tasks.append(Task(tag, cfg=cfg, fields=("invaded", "u", "V"), post=_post, cost=cost,
+                          series=("t", "PV", "P_inj", "u_max", "volume_error"),
+                          max_wall_s=max(1800.0, 6.0 * cost)))
+    return tasks
 
 
 def _normalized(r):
@@ -96,7 +131,85 @@ def evaluate(results, sz, figdir):
     chk.figures.append((p, "Normalized pressure: water (flat) and oil (rising)"))
     chk.figures.append((_patterns(w, o, os.path.join(figdir, "lab_patterns.png")),
                         "Patterns at percolation and displacement magnitude (dashed: 48 mm)"))
+    _deformed(chk, results, figdir)
     return chk
+
+
+def _drop(r):
+    """The largest early drop of a run: size, t/T_p and PV where it is largest."""
+    x, y = _normalized(r)
+    size, at = early_drop(x, y, EARLY)
+    pv = float(np.interp(at, x, r["series"]["PV"])) if np.isfinite(at) else float("nan")
+    return size, at, pv
+
+
+def _deformed(chk, results, figdir):
+    """The deformed pores' items (model note 18) and their figures."""
+    runs = {k: results.get(k) for k in ("water", "oil", *DEFORMED)}
+    bad = [k for k in DEFORMED if not runs[k] or runs[k]["status"] != "complete"]
+    if bad:
+        chk.add("deformed pores: runs", "every run complete", ", ".join(
+            f"{k}: {(runs[k] or {}).get('status', 'missing')} "
+            f"{(runs[k] or {}).get('error', '')[:160]}" for k in bad), False)
+        return
+    worst = max(float(runs[k]["series"]["volume_error"].max()) for k in DEFORMED)
+    chk.add("deformed pores: volume balance", f"max volume_error of every deformed run < "
+            f"{BALANCE_MAX:g}", f"{fmt(worst)}", worst < BALANCE_MAX)
+    drops = {k: _drop(runs[k]) for k in runs}
+    fr, dr = drops["oil-rigid"], drops["oil-rigid-deformed"]
+    rig = [runs["oil-rigid"], runs["oil-rigid-deformed"]]
+    l2 = relative_l2(rig[0]["series"]["PV"], rig[0]["series"]["P_inj"],
+                     rig[1]["series"]["PV"], rig[1]["series"]["P_inj"])
+    chk.add("rigid solid: no drop", f"E* = {RIGID_E / 1e6:g} MPa: early drop (t <= {EARLY:g} "
+            f"T_p) with deformed <= with fixed + {RIGID_DROP:g}, P_inj(PV) within "
+            f"{100 * RIGID_L2:g} % (relative L2)",
+            f"drop {fmt(dr[0])} against {fmt(fr[0])}, P_inj(PV) {fmt(100 * l2)} %",
+            dr[0] <= fr[0] + RIGID_DROP and l2 <= RIGID_L2)
+
+    def said(k):
+        size, at, pv = drops[k]
+        return (f"{fmt(100 * size)} % at t/T_p {fmt(at)} (PV {fmt(pv)})" if size > 0
+                else "none")
+
+    for fluid in ("oil", "water"):
+        f, d = runs[fluid], runs[f"{fluid}-deformed"]
+        chk.add(f"{fluid}, E* = 50 kPa: early drop", "the largest fall of P_inj below its "
+                f"running maximum for t <= {EARLY:g} T_p (for the record)",
+                f"fixed {said(fluid)}; deformed {said(fluid + '-deformed')}; P_p "
+                f"{fmt(f['summary']['P_p'])} -> {fmt(d['summary']['P_p'])} Pa, S_p "
+                f"{fmt(f['summary']['S_p'])} -> {fmt(d['summary']['S_p'])}, u_max within 48 "
+                f"mm {fmt(1e6 * f['u48'])} -> {fmt(1e6 * d['u48'])} µm", None)
+    vr = runs["oil-deformed"].get("V_ratio")
+    chk.numbers = {**(chk.numbers or {}), "drops": drops, "rigid_l2": l2}
+    curves = []
+    for k, label in (("oil", "oil, fixed"), ("oil-deformed", "oil, deformed"),
+                     ("water", "water, fixed"), ("water-deformed", "water, deformed"),
+                     ("oil-rigid", "oil, 50 MPa, fixed"),
+                     ("oil-rigid-deformed", "oil, 50 MPa, deformed")):
+        curves.append(dict(x=runs[k]["series"]["PV"], y=runs[k]["series"]["P_inj"],
+                           label=label))
+    p = F.xy_plot(curves, os.path.join(figdir, "lab_deformed.png"), "injected PV",
+                  "P_inj (Pa)", "Laboratory cell: fixed against deformed pore volumes")
+    chk.figures.append((p, "P_inj(PV) with fixed and deformed pore volumes (E* = 50 kPa; "
+                        "and 50 MPa)"))
+    if vr is not None:
+        chk.figures.append((_volume_map(vr, os.path.join(figdir, "lab_volume.png")),
+                            "Oil, deformed pores: V / Vp at percolation"))
+
+
+def _volume_map(ratio, path):
+    plt = F.plt()
+    from matplotlib.colors import TwoSlopeNorm
+
+    fig, ax = plt.subplots(figsize=(4.2, 3.6))
+    norm = TwoSlopeNorm(1.0, min(ratio.min(), 1 - 1e-9), max(ratio.max(), 1 + 1e-9))
+    im = ax.imshow(ratio.T, origin="lower", cmap="RdBu_r", norm=norm, interpolation="nearest")
+    fig.colorbar(im, ax=ax).set_label("V / Vp")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(f"V / Vp at percolation: {fmt(ratio.min())} to {fmt(ratio.max())}",
+                 fontsize=8)
+    return F.save(fig, path)
 
 
 def _patterns(w, o, path):

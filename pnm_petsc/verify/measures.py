@@ -14,7 +14,7 @@ from ..post.cluster import INNER, fractal_dimension, pore_distance
 
 __all__ = ["INNER", "pore_distance", "node_distance", "fractal_dimension", "jaccard",
            "boundary_fraction", "order_distance_correlation", "ip_overlap", "linear_slope",
-           "value_at", "mean_std", "spearman", "is_monotone"]
+           "value_at", "early_drop", "relative_l2", "mean_std", "spearman", "is_monotone"]
 
 _CROSS = ndimage.generate_binary_structure(2, 1)
 
@@ -84,6 +84,28 @@ def value_at(x, y, x0):
     x = np.asarray(x, dtype=float)
     k = int(np.searchsorted(x, x0, side="left"))
     return float(np.asarray(y)[min(k, len(x) - 1)]) if len(x) else float("nan")
+
+
+def early_drop(x, y, upto):
+    """The largest fall of ``y`` below its running maximum for ``x <= upto``, relative to
+    that maximum: ``(size, x where it is largest)`` (0 and nan when ``y`` never falls)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    keep = x <= upto
+    if not keep.any():
+        return 0.0, float("nan")
+    top = np.maximum.accumulate(y[keep])
+    fall = np.where(top > 0, (top - y[keep]) / np.where(top > 0, top, 1.0), 0.0)
+    k = int(np.argmax(fall))
+    return (float(fall[k]), float(x[keep][k])) if fall[k] > 0 else (0.0, float("nan"))
+
+
+def relative_l2(x_ref, y_ref, x, y):
+    """``||y - y_ref|| / ||y_ref||`` with ``y(x)`` interpolated onto the points of
+    ``x_ref`` inside the range of ``x``."""
+    x_ref, y_ref = np.asarray(x_ref, dtype=float), np.asarray(y_ref, dtype=float)
+    inside = (x_ref >= np.min(x)) & (x_ref <= np.max(x))
+    yi = np.interp(x_ref[inside], x, y)
+    return float(np.linalg.norm(yi - y_ref[inside]) / np.linalg.norm(y_ref[inside]))
 
 
 def mean_std(values):

@@ -1,5 +1,7 @@
-"""The table of issue #16 item 3 from the run files of ``run.sh``:
-``python runs/soft-solids/summary.py runs/soft-solids/out``."""
+"""The table of issue #16 item 3 (and issue #29 item 6, the plain command) from the run
+files of ``run.sh``: ``python runs/soft-solids/summary.py runs/soft-solids/out``. A run that
+stopped shows the first line of its message (what stopped and the option to try) and the
+diagnosis of the evidence after it."""
 
 import glob
 import os
@@ -42,7 +44,10 @@ def outcome(r):
     if r["percolated"]:
         return "percolated"
     err = r["error"] or r["status"]
-    where = re.match(r"step (\d+)", err)
+    where = re.search(r"step (\d+)", err)
+    first = err.split("\n")[0]
+    if "\n" in err:  # since issue #29 the first line says what to try
+        return f"stopped: {first[:200]}"
     for pattern, text in DIAGNOSES:
         m = re.search(pattern, err)
         if m:
@@ -72,7 +77,6 @@ def relaxation(err):
     if "no contact holds it on that axis" in err.split("overdamped relaxation")[-1]:
         text += ", a particle no contact holds"
     return text
-
 
 
 def main(out):
