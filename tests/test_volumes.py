@@ -80,9 +80,13 @@ def test_the_volume_gradient_is_its_derivative_and_the_pressure_force_at_rest():
 
 
 @pytest.mark.unit
-def test_deformed_pores_need_the_solid_and_the_event_rule():
-    with pytest.raises(ConfigError, match="mechanics = true"):
-        Config(pore_volume="deformed", mechanics=False)
+def test_deformed_pores_need_the_event_rule_and_without_a_solid_stay_vp():
+    from pnm_petsc.solver.lattice import Lattice as L
+
+    lat = L(4, 4, PETSc.COMM_SELF)
+    rigid = InvasionState(lat, Config(Nx=4, Ny=4, pore_volume="deformed", mechanics=False))
+    assert not rigid.deformed  # nothing moves the pores: they keep Vp
+    lat.destroy()
     with pytest.raises(ConfigError, match="step_rule = 'event'"):
         Config(pore_volume="deformed", step_rule="front")
     with pytest.raises(ConfigError, match="pore_volume"):

@@ -316,10 +316,8 @@ def _validate(v: Mapping) -> tuple[dict, set]:
                               f"lam = {r['lam']!r}, a = {r['a']!r}")
         if n == "nu":
             _stiffness(r, derived)
+        # (without the solid, mechanics = false, deformed pores keep Vp: nothing moves them)
         if n == "step_rule" and r["pore_volume"] == "deformed":
-            if not r["mechanics"]:
-                raise ConfigError("pore_volume", "pore_volume = 'deformed' needs mechanics = "
-                                  "true (the volumes follow the solid), got mechanics = false")
             if r["step_rule"] != "event":
                 raise ConfigError("pore_volume", "pore_volume = 'deformed' needs step_rule = "
                                   f"'event' (the front rule's lagged rounds carry no storage), "
