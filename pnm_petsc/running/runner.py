@@ -136,9 +136,8 @@ def stop_text(sim, exc):
         the message alone on one line.
     """
     where = f"error at step {sim.step}, t = {sim.t:.6g} s"
-    headline = getattr(exc, "headline", None)
-    if headline:
-        return f"{where}: {headline}\ndetails: {exc}"
+    if exc.headline:
+        return f"{where}: {exc.headline}\ndetails: {exc}"
     return f"{where}: {exc}"
 
 

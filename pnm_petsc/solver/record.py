@@ -144,7 +144,7 @@ def measure_step(state, radii, solid, res, dt, its, ksp, snes, flux_error):
     """
     cfg, mpi = state.cfg, state.lat.mpi
     s_total = mpi.allreduce(float(state.s.sum()))
-    held = (s_total - 4.0) * cfg.Vp if not state.deformed else state.invading_volume()
+    held = state.invading_volume(s_total)
     volume = cfg.q * state.t
     n_open = mpi.allreduce(float(np.count_nonzero(radii.open_contacts())))
     u_max, u_mean = solid.displacement_stats() if solid is not None else (0.0, 0.0)

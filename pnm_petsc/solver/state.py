@@ -84,13 +84,13 @@ class InvasionState:
         """Pores of the whole network."""
         return self.cfg.Nx * self.cfg.Ny
 
-    def invading_volume(self):
+    def invading_volume(self, s_total):
         """Invading fluid injected so far and still held, ``sum s V - 4 Vp`` (m^3, global;
-        the inlet's four pores were full at the start)."""
-        mpi = self.lat.mpi
+        the inlet's four pores were full at the start), given ``s_total = sum s`` (global);
+        collective with deformed pores."""
         if not self.deformed:
-            return (mpi.allreduce(float(self.s.sum())) - 4.0) * self.cfg.Vp
-        return mpi.allreduce(float((self.s * self.V).sum())) - 4.0 * self.cfg.Vp
+            return (s_total - 4.0) * self.cfg.Vp
+        return self.lat.mpi.allreduce(float((self.s * self.V).sum())) - 4.0 * self.cfg.Vp
 
     @property
     def pv(self):

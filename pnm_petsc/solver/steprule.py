@@ -189,7 +189,7 @@ class StepRule:
         outflow = outflow * scale
         if rates is None:
             room, net = (1.0 - s) * cfg.Vp, F
-            filling = (F > 0) & (net > 0)
+            filling = F > 0
         else:
             # a pore fills by inflow, or by shrinking around the invading fluid it holds
             room, net = (1.0 - s) * V0, F - rates

@@ -201,7 +201,7 @@ class Storage:
         """
         st, rule = self.state, self.rule
         rates = self.rates(res)
-        tau = rule.fill_times(st.s, res, st.step, st.V, rates)[-2]
+        *_, tau, _ = rule.fill_times(st.s, res, st.step, st.V, rates)
         dt = None
         if self._target is not None:
             mine = tau[self._target] if self._target_here else np.inf

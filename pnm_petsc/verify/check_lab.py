@@ -71,7 +71,8 @@ def plan(sz):
              for tag, case in CASES.items()]
     for tag, (case, keys) in DEFORMED.items():
         cfg = dict(case=case, Nx=N, Ny=N, snapshot_pv=0.0, pore_volume="deformed") | keys
-        # measured: deformed oil 326 s against about 150 s fixed (80 x 80, 1 rank)
+        # measured: deformed oil 335 s against 93 s fixed (80 x 80, one rank each of the
+        # check's farm, two runs at a time, load about 2)
         cost = estimate_s(N, 0.6, mechanics=True) * (4.0 if tag == "oil-deformed" else 1.0)
         tasks.append(Task(tag, cfg=cfg, fields=("invaded", "u", "V"), post=_post, cost=cost,
                           series=("t", "PV", "P_inj", "u_max", "volume_error"),
