@@ -80,7 +80,8 @@ def main(argv):
                solid_linear_its_per_step=solid["lin"] / n,
                solid_s_per_step=mpi.allreduce(solid["s"], op=MPI.MAX) / n,
                invaded_per_step=float((ser["n_invaded"][-1] - 4) / n),
-               s_per_step=wall / n, wall_s=wall, load_before=load0,
+               s_per_step=wall / n, wall_s=wall,
+               bordered_two_solve=list(sim.pressure.path_solves), load_before=load0,
                load_after=os.getloadavg())
     sim.destroy()
     if mpi.rank == 0:

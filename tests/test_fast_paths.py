@@ -122,13 +122,22 @@ def test_loose_solves_while_the_set_settles_give_the_same_answer():
 def test_active_set_settles_where_all_at_once_updates_cycle():
     # A 1e4 viscosity contrast: one meniscus's drive is below what the solves resolve and
     # the all-at-once update flipped it for ever at step 302 (found by make verify).
+    # Pinned to the two-solve path (at fixed P_inj), where it cycled; the bordered path
+    # (solver/inlet.py: the set at fixed rate) settles on this network without the rule.
     cfg = Config.from_dict(dict(Nx=64, Ny=64, mu_in=1e-7, q=1e-4, seed=0, mechanics=False,
                                 max_steps=320))
-    sim = Simulation(cfg, PETSc.COMM_WORLD)
-    sim.run()
-    assert sim.step == 320
-    assert sim.pressure.noise_stops >= 1
-    assert max(sim.record.series["volume_error"]) < 1e-12
+    db = PETSc.Options()
+    for bordered in ("false", "true"):
+        db.setValue("pressure_bordered", bordered)
+        try:
+            sim = Simulation(cfg, PETSc.COMM_WORLD)
+        finally:
+            db.delValue("pressure_bordered")
+        sim.run()
+        assert sim.step == 320
+        assert sim.pressure.noise_stops >= (1 if bordered == "false" else 0)
+        assert max(sim.record.series["volume_error"]) < 1e-12
+        sim.destroy()
 
 
 def test_unresolvable_rate_raises_instead_of_stalling():
@@ -187,7 +196,10 @@ def test_injected_flow_is_what_leaves_the_held_pores(mu_in):
             continue
         pr.set_radii(sim.radii.vec)
         res = pr.solve(st.P_inj, st.percolated)
-        Q1, Qpsi = pr.problem.flow(pr.phi_f, pr.psi_f)
+        if res.newton_its == 0:  # the bordered path (solver/inlet.py): no phi, P_inj solved
+            Q1, Qpsi = pr.problem.flow(np.zeros_like(pr.p_f), pr.p_f)  # sum g, the rest
+        else:
+            Q1, Qpsi = pr.problem.flow(pr.phi_f, pr.psi_f)
         net = net_fluxes(sim.cfg, res.p, st.s, st.invaded, st.trapped, sim.radii.r)
         held = st.kind == HELD_INJ
         assert held.sum() == (4 if mu_in > 0 else st.invaded.sum())

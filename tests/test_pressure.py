@@ -115,9 +115,15 @@ def test_strip_analytic(sigma):
     assert res.P_inj == pytest.approx(cfg.q / g * (Nx // 2) + pc, rel=1e-8)
 
 
-def test_sealed_cluster_pumps_to_weakest_entry_pressure():
+@pytest.mark.parametrize("bordered", [True, False])
+def test_sealed_cluster_pumps_to_weakest_entry_pressure(bordered):
+    # No meniscus flows at the start. The two-solve path pumps to the seal pressure of
+    # MODEL.md section 5; the bordered one (solver/inlet.py) starts its set from the
+    # meniscus closest to giving way (its system is singular with none) and iterates.
     sim = make_sim(Nx=8, Ny=8, q=1e-16)
+    sim.pressure.bordered = bordered
     res = solve(sim)
+    assert sim.pressure.path_solves == ([1, 0] if bordered else [0, 1])
     radii = []
     for i in range(3, 5):
         for j in range(3, 5):
@@ -130,6 +136,44 @@ def test_sealed_cluster_pumps_to_weakest_entry_pressure():
     pc_min = entry_pressure(max(outward), sim.cfg.sigma)
     assert 0 < res.P_inj / pc_min - 1 < 1e-6
     assert res.n_active == 1
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(mu_in=1e-5), dict(q=1e-9, lam=0.6),
+                                dict(sigma=0.0, mu_in=1e-3)])
+def test_bordered_solve_is_the_two_solve_solution(kw):
+    # P_inj an unknown of one solve (solver/inlet.py) against phi, psi and the Newton on
+    # P_inj, on the same state and radii: the same fixed point of the meniscus set.
+    sim = make_sim(**kw)
+    for _ in range(15):
+        sim.advance()
+    ps = sim.pressure
+    assert ps.bordered
+    before = list(ps.path_solves)
+    one = solve(sim, sim.P_inj)
+    assert ps.path_solves[0] == before[0] + 1  # the bordered path took it
+    assert ps.problem.bordered and ps.problem.A.isSymmetric(tol=1e-14)
+    ps.bordered = False
+    try:
+        two = solve(sim, sim.P_inj)
+    finally:
+        ps.bordered = True
+    assert ps.path_solves[1] == before[1] + 1 and two.newton_its >= 1
+    assert one.P_inj == pytest.approx(two.P_inj, rel=1e-9)
+    np.testing.assert_allclose(one.p, two.p, rtol=0, atol=1e-9 * two.P_inj)
+    np.testing.assert_allclose(one.fill_flux, two.fill_flux, rtol=0, atol=1e-8 * sim.cfg.q)
+    assert one.n_active == two.n_active
+
+
+def test_bordered_off_by_option_and_for_an_inviscid_cluster():
+    db = PETSc.Options()
+    db.setValue("pressure_bordered", "false")
+    try:
+        assert not make_sim().pressure.bordered
+    finally:
+        db.delValue("pressure_bordered")
+    assert make_sim().pressure.bordered
+    # mu_in = 0 holds every invaded pore at P_inj: not one node of fixed shape
+    assert not make_sim(mu_in=0.0).pressure.bordered
 
 
 def _enclose(sim):

@@ -10,7 +10,7 @@ from conftest import run_cli
 from helpers import stepped_and_restored
 from petsc4py import PETSc
 
-from pnm_petsc.model.config import Config, ConfigError
+from pnm_petsc.model.config import Config, ConfigError, resolve
 from pnm_petsc.model.physics import (
     conductance,
     deformed_pore_volume,
@@ -236,3 +236,29 @@ def test_a_deformed_run_file_keeps_v_and_plot_and_paraview_show_it(tmp_path):
     assert any(f.endswith(".png") and "volume-" in f for f in files)
     xdmf = (tmp_path / "bent.xdmf").read_text()
     assert 'Name="V"' in xdmf and 'Center="Cell"' in xdmf
+
+
+def test_no_petsc_object_is_left_to_the_cycle_collector():
+    # A caught solid failure kept with its traceback made a reference cycle through the
+    # SNES callback's frames (PETSc wrappers): the cycle collector freed it at different
+    # times on different ranks, and PETSc's collective garbage cleanup at the end of a
+    # 2-rank run hung (this soft solid, deformed pores, found 2026-12-24).
+    import gc
+
+    cfg = resolve("A", ["Nx=16", "Ny=16", "seed=3", "E_star=15e3", "pore_volume=deformed",
+                        "snapshot_pv=0", "max_steps=20"])
+    sim = Simulation(cfg, PETSc.COMM_WORLD)
+    gc.collect()
+    gc.disable()
+    gc.set_debug(gc.DEBUG_SAVEALL)
+    try:
+        sim.run()
+        gc.collect()
+        left = [type(o).__name__ for o in gc.garbage if type(o).__module__ == "petsc4py.PETSc"]
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+        gc.enable()
+    assert sim.coupler.newton is not None  # the soft solid's path was taken
+    sim.destroy()
+    assert left == []

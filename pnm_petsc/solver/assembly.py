@@ -7,6 +7,8 @@ local columns, its off-diagonal block with global ones, ``MatCreateMPIAIJWithSpl
 which uses them without a copy), so an assembly is one vectorised ``take`` per block,
 10-20x faster than ``MatSetValues`` (petsc4py 3.18 has no COO assembly). ``in_place=False``
 keeps the ``setValuesLocalRCV`` path on the caller's matrix, which the tests compare with.
+A few entries outside the stencil (the bordered inlet row, :mod:`.inlet`) can be added as
+``extra`` entries in global numbering: they join the same CSR arrays.
 """
 
 import numpy as np
@@ -31,11 +33,20 @@ class StencilMatrix:
         Block size of the serial matrix.
     in_place : bool, optional
         Share the values on one rank (default); ``False`` forces the ``setValues`` path.
+    extra : tuple of ndarray, optional
+        ``(rows, cols)``: global row and column of entries outside the table (rows owned by
+        this rank, none in the table's pattern, possibly none at all; given on every rank or
+        on none); their values are :meth:`set_values`'s ``extra_vals``.
     """
 
-    def __init__(self, rows, cols, comm, make_parallel, block_size=1, in_place=True):
+    def __init__(self, rows, cols, comm, make_parallel, block_size=1, in_place=True,
+                 extra=None):
         self.rows = np.ascontiguousarray(rows, dtype=PETSc.IntType)
         self.cols = np.ascontiguousarray(cols, dtype=PETSc.IntType)
+        self.has_extra = extra is not None
+        empty = np.zeros(0, dtype=PETSc.IntType)
+        self.extra = tuple(np.ascontiguousarray(e, dtype=PETSc.IntType)
+                           for e in (extra if extra is not None else (empty, empty)))
         self.data = None
         self._blocks = None  # parallel in place: (values, perm) of the two blocks
         if in_place and comm.getSize() == 1:
@@ -48,6 +59,31 @@ class StencilMatrix:
                 ref.destroy()
         else:
             self.mat = make_parallel()
+            if self.has_extra:  # (collective)
+                self.mat = self._with_room(self.mat, comm)
+
+    def _with_room(self, ref, comm):
+        """A matrix of ``ref``'s layout and maps, preallocated for the table and the
+        extras (the DMDA's preallocation has no room outside its stencil); ``ref`` is
+        destroyed."""
+        try:
+            lo = ref.getOwnershipRange()[0]
+            nnz = (np.bincount(self.extra[0] - lo, minlength=self.rows.size)
+                   + self.cols.shape[1]).astype(PETSc.IntType)
+            mat = PETSc.Mat().createAIJ(ref.getSizes(), bsize=ref.getBlockSize(),
+                                        nnz=(nnz, nnz), comm=comm)
+            mat.setLGMap(*ref.getLGMap())
+            return mat
+        finally:
+            ref.destroy()
+
+    def _entries(self, r, c):
+        """Rows, columns and value-table positions of the kept entries, extras last (the
+        values are ``concatenate([table.ravel(), extra_vals])``)."""
+        keep = np.flatnonzero(c >= 0)
+        ne = self.extra[0].size
+        return (r[keep], c[keep], keep,
+                self.extra[0], self.extra[1], c.size + np.arange(ne))
 
     @staticmethod
     def _csr(row, col, entry, n):
@@ -64,11 +100,11 @@ class StencilMatrix:
         rmap, cmap = ref.getLGMap()
         (rstart, rend), (cstart, cend) = ref.getOwnershipRange(), ref.getOwnershipRangeColumn()
         n, m = self.cols.shape
-        r = np.broadcast_to(self.rows, (n, m)).ravel()
-        c = self.cols.ravel()
-        keep = np.flatnonzero(c >= 0)
-        grow = rmap.apply(r[keep]) - rstart
-        gcol = cmap.apply(c[keep])
+        r, c, keep, er, ec, ekeep = self._entries(
+            np.broadcast_to(self.rows, (n, m)).ravel(), self.cols.ravel())
+        grow = np.concatenate([rmap.apply(r), er]) - rstart
+        gcol = np.concatenate([cmap.apply(c), ec]).astype(PETSc.IntType)
+        keep = np.concatenate([keep, ekeep])
         if grow.size and (grow.min() < 0 or grow.max() >= rend - rstart):
             raise ValueError("StencilMatrix: a row is not owned by this rank")
         diag = (gcol >= cstart) & (gcol < cend)
@@ -83,25 +119,32 @@ class StencilMatrix:
 
     def _shared_csr(self, comm, block_size):
         n, m = self.cols.shape
-        r = np.broadcast_to(self.rows, (n, m)).ravel()
-        c = self.cols.ravel()
-        keep = np.flatnonzero(c >= 0)
-        # perm maps the row-major value table onto the CSR values.
-        self.indptr, self.indices, self.data, self.perm = self._csr(r[keep], c[keep], keep, n)
+        # one rank: the ghosted local numbering is the global one
+        r, c, keep, er, ec, ekeep = self._entries(
+            np.broadcast_to(self.rows, (n, m)).ravel(), self.cols.ravel())
+        # perm maps the row-major value table (extras after it) onto the CSR values.
+        self.indptr, self.indices, self.data, self.perm = self._csr(
+            np.concatenate([r, er]), np.concatenate([c, ec]), np.concatenate([keep, ekeep]), n)
         return PETSc.Mat().createAIJWithArrays(
             size=((n, n), (n, n)), csr=(self.indptr, self.indices, self.data),
             bsize=block_size, comm=comm)
 
-    def set_values(self, vals):
-        """Replace every entry by ``vals`` (``(n, m)``, same layout as ``cols``); assembles."""
+    def set_values(self, vals, extra_vals=None):
+        """Replace every entry by ``vals`` (``(n, m)``, same layout as ``cols``) and the
+        extra entries by ``extra_vals``; assembles."""
+        flat = np.ravel(vals)
+        if self.has_extra:
+            flat = np.concatenate([flat, extra_vals])
         if self.data is not None:
-            np.take(np.ravel(vals), self.perm, out=self.data)
+            np.take(flat, self.perm, out=self.data)
         elif self._blocks is not None:
-            flat = np.ravel(vals)
             for data, perm in self._blocks:
                 np.take(flat, perm, out=data)
         else:
             self.mat.setValuesLocalRCV(self.rows, self.cols, np.ascontiguousarray(vals))
+            if self.extra[0].size:
+                self.mat.setValuesRCV(self.extra[0][:, None], self.extra[1][:, None],
+                                      np.asarray(extra_vals, dtype=PETSc.ScalarType)[:, None])
         # Assembly bumps the object state, so that a KSP that does not reuse its
         # preconditioner sees the new values.
         self.mat.assemble()

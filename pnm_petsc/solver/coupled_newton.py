@@ -180,7 +180,8 @@ class CoupledNewton:
             same = u_loop is not None and np.array_equal(u_loop, u_start)
             its += self._direct(None if same else u_loop, u_start)
         except ConvergenceError as direct:
-            its += self._continue(direct, u_start)
+            # (without its traceback: see Coupler's loop.no_solid)
+            its += self._continue(direct.with_traceback(None), u_start)
         finally:
             self.lam = 1.0
         # the state of the final iterate: its pressure, then the solid there
@@ -261,7 +262,7 @@ class CoupledNewton:
             try:
                 return its + self.newton(1.0)
             except ConvergenceError as exc:
-                its, failed = its + exc.iterations, exc
+                its, failed = its + exc.iterations, exc.with_traceback(None)
         raise ConvergenceError(failed.solver, failed.reason, its, failed.detail)
 
     def newton(self, lam, max_it=None):

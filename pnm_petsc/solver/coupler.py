@@ -199,7 +199,11 @@ class Coupler:
                 # No equilibrium of the solid under these pressures (a particle both of
                 # whose contacts on an axis are open): the coupled one may still exist.
                 self.solid.u.setArray(loop.u_before)
-                loop.no_solid = exc
+                # kept without its traceback: its frames (this one, holding the loop, and
+                # the SNES callback's, holding PETSc wrappers) would make a reference cycle
+                # that the garbage collector frees at different times on different ranks,
+                # and PETSc's collective garbage cleanup then hangs
+                loop.no_solid = exc.with_traceback(None)
                 return _FALL_BACK
             if loop.g_eq is None:
                 raise

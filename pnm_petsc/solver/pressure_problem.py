@@ -81,13 +81,12 @@ class PressureProblem:
     def __init__(self, lattice, cfg):
         self.lat, self.cfg = lattice, cfg
         da = lattice.pore_da
-        self._stencil = StencilMatrix(lattice.local_rows[:, None], lattice.local_cols,
-                                      lattice.comm, da.createMatrix)
-        self.A = self._stencil.mat
-        self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
-        self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-        self.A.setOption(PETSc.Mat.Option.SPD, True)
+        #: the bordered inlet row (:meth:`border`); None: P_inj is not an unknown
+        self.inlet = None
+        self.bordered = False  # whether the last assembly was the bordered system
+        self._make_matrix()
         self.b_phi, self.b_psi = da.createGlobalVec(), da.createGlobalVec()
+        self.b_inj = None  # right-hand side of the bordered system
         # Global number of every throat of the owned pores (W, E, S, N), the same from
         # both sides: 2 (i + Nx j) for the x-throat east of pore (i, j), + 1 for the north.
         I, J, Nx = lattice.I.astype(np.int64), lattice.J.astype(np.int64), cfg.Nx
@@ -104,6 +103,27 @@ class PressureProblem:
         # and the held pores' total beta tau and P_inj of the last solve
         self.split_diag = self.split_rhs = None
         self.split_held, self.split_P = 0.0, 0.0
+
+    def _make_matrix(self, extra=None):
+        lat = self.lat
+        self._stencil = StencilMatrix(lat.local_rows[:, None], lat.local_cols, lat.comm,
+                                      lat.pore_da.createMatrix, extra=extra)
+        self.A = self._stencil.mat
+        if extra is None:
+            self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        self.A.setOption(PETSc.Mat.Option.SPD, True)
+
+    def border(self, inlet):
+        """Make ``P_inj`` an unknown (an :class:`~.inlet.InletNode`): the matrix is made
+        again with the inlet's couplings outside the stencil, before any solver uses it.
+        Then :meth:`assemble` ``(bordered=True)`` gives the bordered system (its
+        right-hand side :attr:`b_inj`), ``bordered=False`` the two-solve one."""
+        self.A.destroy()
+        self.inlet = inlet
+        self._make_matrix(extra=inlet.extra)
+        self.b_inj = self.lat.pore_da.createGlobalVec()
+        self.dirty = True
 
     # ------------------------------------------------------------------ state
     def set_state(self, kind, s, p_trapped):
@@ -180,8 +200,10 @@ class PressureProblem:
         self.dirty = True
 
     # ------------------------------------------------------------------ the linear problem
-    def assemble(self):
-        """Matrix and the two right-hand sides of ``phi`` (unit ``P_inj``) and ``psi``."""
+    def assemble(self, bordered=False):
+        """Matrix and the two right-hand sides of ``phi`` (unit ``P_inj``) and ``psi``;
+        ``bordered``: the system with ``P_inj`` an unknown (:mod:`.inlet`) and its
+        right-hand side :attr:`b_inj` (``b_phi`` is then not written)."""
         # Scaled by g_ref: entries O(1) keep factorizations clear of their zero-pivot test.
         g, kc, kn = self.g / self.g_ref, self.kc[0], self.kn
         cond = self.plain | self.outlet | (self.meniscus & self.active)
@@ -191,7 +213,11 @@ class PressureProblem:
         if self.split_diag is not None:
             diag = np.where(free, diag + self.split_diag, 1.0)
         off = np.where(self.nb_free, -gc, 0.0)
-        self._stencil.set_values(np.concatenate([diag[None], off]).reshape(5, -1, order="F").T)
+        table = np.concatenate([diag[None], off]).reshape(5, -1, order="F").T
+        extra = None
+        if self.inlet is not None:
+            extra, k0_rhs = self._border_values(table, bordered)
+        self._stencil.set_values(table, extra)
 
         to_inj = np.where(kn == HELD_INJ, gc, 0.0).sum(axis=0)
         rhs_phi = np.where(free, to_inj, 1.0 * (kc == HELD_INJ))
@@ -209,7 +235,32 @@ class PressureProblem:
         nx, ny = self.lat.nx, self.lat.ny
         grid_view(self.b_phi.getArray(), 1, nx, ny)[...] = rhs_phi
         grid_view(self.b_psi.getArray(), 1, nx, ny)[...] = rhs_psi
+        if bordered:
+            b = grid_view(self.b_inj.getArray(), 1, nx, ny)
+            b[...] = rhs_psi
+            if self.inlet.k0_owned:
+                b[self.inlet.k0_local] = k0_rhs
+        self.bordered = bordered
         self.dirty = False
+
+    def _border_values(self, table, bordered):
+        """The bordered row and column of ``k0`` written into the value ``table`` (rows of
+        owned pores, columns diagonal, W, E, S, N), the extra entries' values, and the
+        right-hand side of ``k0``'s row (:mod:`.inlet`); ``bordered = False``: zeros, and
+        ``k0`` keeps its identity row."""
+        inlet = self.inlet
+        if not bordered:
+            return np.zeros(inlet.extra_t.size), 0.0
+        g, free, src = inlet.values(self)
+        couple = np.where(free, -g / self.g_ref, 0.0)
+        if inlet.slot_t.size:
+            table[inlet.slots] = couple[inlet.slot_t]
+        if inlet.k0_owned:
+            # the flow balance of the four pores, with the held pores' fixed-stress term
+            table[inlet.k0_row, 0] = (g.sum() + self.split_held) / self.g_ref
+        q = self.cfg.q - self.store_held * self.store_tau
+        rhs = (q + src.sum() + self.split_held * self.split_P) / self.g_ref
+        return couple[inlet.extra_t], rhs
 
     # ------------------------------------------------------------------ from a solution
     def across(self, f):
@@ -373,8 +424,9 @@ class PressureProblem:
 
     def destroy(self):
         """Free the PETSc objects."""
-        for obj in (self.A, self.b_phi, self.b_psi):
-            obj.destroy()
+        for obj in (self.A, self.b_phi, self.b_psi, self.b_inj):
+            if obj is not None:
+                obj.destroy()
 
 
 def balance_pressure(problem, p_f, pores):

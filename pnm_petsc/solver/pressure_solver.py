@@ -4,15 +4,24 @@ The meniscus law makes the problem piecewise linear. For a fixed set of flowing 
 ``p = P_inj phi + psi`` (one matrix, one preconditioner setup). The set is iterated to
 its fixed point at fixed ``P_inj`` (semismooth Newton, :class:`.MeniscusSet`), and
 ``P_inj`` is then set by Newton on the piecewise-linear, convex ``Q(P_inj) = P_inj Q1 +
-Qpsi`` until ``Q = q``. The solver's choices: CG on the true residual (the pores' flux
+Qpsi`` until ``Q = q``: MODEL.md section 5's two-solve path. Where the four inlet pores
+are the only ones held at ``P_inj`` (``mu_in > 0``) ``P_inj`` is by default an unknown of
+the same solve instead (:mod:`.inlet`, the bordered system; docs/model-notes.md note
+19): the set is iterated at the rate ``q`` itself, one solve an assembly, no ``phi``. The
+two-solve path stays for ``mu_in = 0`` (every invaded pore held), for a set iteration that
+leaves no meniscus flowing in a cluster that does not percolate (the bordered system is
+then singular; the seal pressure of section 5 needs ``phi``), and with
+``-pressure_bordered false``. The solver's choices: CG on the true residual (the pores' flux
 imbalance), a preconditioner chosen by size (:func:`.options.factor_choice`) and lagged
 across assemblies (:class:`.options.LagBudget`), loose solves while the set settles.
 """
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..model.errors import ConvergenceError, PhysicsError
+from .inlet import InletNode
 from .lattice import grid_view
 from .meniscus_set import MeniscusSet
 from .options import (
@@ -58,6 +67,9 @@ LOOSE_RTOL = 1e-4
 SET_ITS_MAX = 2000
 Q_RTOL = 1e-10  # flow-rate tolerance (MODEL.md section 5)
 NEWTON_MAX_IT = 100
+#: Bordered solves: re-solves, each 100x tighter, that may bring the inlet's flow balance
+#: within Q_RTOL before the two-solve path takes over.
+BORDER_TIGHTEN = 2
 
 
 class PressureSolver:
@@ -73,6 +85,15 @@ class PressureSolver:
 
     def __init__(self, problem, cfg):
         self.problem, self.cfg, self.lat = problem, cfg, problem.lat
+        opts = PETSc.Options("pressure_")
+        #: ``-pressure_bordered false``: ``P_inj`` by two solves and Newton always
+        #: (MODEL.md section 5 literally); by default an unknown of one solve (:mod:`.inlet`)
+        #: where only the inlet is held at it (``mu_in > 0``).
+        self.bordered = cfg.mu_in > 0 and opts.getBool("bordered", True)
+        if self.bordered:
+            problem.border(InletNode(self.lat, cfg))
+        #: solves of each path (bordered, two-solve) since the start
+        self.path_solves = [0, 0]
         da = self.lat.pore_da
         self.b_p, self.x_p = da.createGlobalVec(), da.createGlobalVec()
         self.phi, self.psi = da.createGlobalVec(), da.createGlobalVec()
@@ -82,7 +103,6 @@ class PressureSolver:
         self.storage = None
         self.ksp = self._make_ksp()
         self._phi_current = False
-        opts = PETSc.Options("pressure_")
         #: ``-pressure_pc_lag_budget N``: rebuild the preconditioner when the extra CG
         #: iterations since its last build exceed N (0: at every assembly).
         default = PC_LAG_BUDGET.get(self.ksp.getPC().getType())
@@ -164,8 +184,10 @@ class PressureSolver:
         self.lag.refresh()
 
     # ------------------------------------------------------------------ linear solves
-    def _assemble(self):
-        self.problem.assemble()
+    def _assemble(self, bordered=False):
+        if bordered != self.problem.bordered:
+            self.lag.refresh()  # the other system's preconditioner is no good for this one
+        self.problem.assemble(bordered)
         self._phi_current = False
 
     def _solve_p(self, P, rtol=None, warm=True):
@@ -184,6 +206,97 @@ class PressureSolver:
                 self.ksp.setTolerances(rtol=self._rtol)
         self.p_f = self.lat.pore_ghosts(self.x_p)
         self._p_at = P
+
+    def _solve_bordered(self, rtol=None):
+        """One solve of the bordered system from the ``p`` in ``x_p`` (``k0`` holds
+        ``P_inj``): ``p`` (every inlet pore at ``P_inj``) and ``P_inj`` (global)."""
+        inlet = self.problem.inlet
+        own = (self.lat.nx, self.lat.ny)
+        inlet.sibling_values(grid_view(self.x_p.getArray(), 1, *own), 0.0)  # identity rows
+        if rtol is not None:
+            self.ksp.setTolerances(rtol=rtol)
+        try:
+            self._ksp_solve(self.problem.b_inj, self.x_p, "bordered p")
+        finally:
+            if rtol is not None:
+                self.ksp.setTolerances(rtol=self._rtol)
+        x = grid_view(self.x_p.getArray(), 1, *own)
+        P = self.lat.mpi.allreduce(float(x[inlet.k0_local]) if inlet.k0_owned else 0.0)
+        inlet.sibling_values(x, P)
+        self.p_f = self.lat.pore_ghosts(self.x_p)
+        self._p_at = P
+        return P
+
+    def _converge_bordered(self, P_guess, q, percolated):
+        """The flowing set and ``P_inj`` at the rate ``q`` by bordered solves (one a set
+        iteration, loose ones as in :meth:`_converge_set`), until the set holds on a full
+        solve and the inlet's flow balance meets MODEL.md's tolerance. Returns ``P_inj``,
+        or None where this path cannot go on: a set with no flowing meniscus in a cluster
+        that does not percolate makes the system singular (sealed, the two-solve path's
+        case), or the balance stays outside its tolerance."""
+        pr, rule = self.problem, self.set_rule
+        sealed_ok = percolated or pr.split_held > 0
+        # the warm start: the last pressures at this P_inj, k0 carrying it (a function of
+        # what a checkpoint keeps, like everything a solve starts from)
+        self.x_p.waxpy(P_guess, self.phi, self.psi)
+        if (not sealed_ok and pr.n_flowing() == 0
+                and not self._seed_meniscus(P_guess, self.lat.pore_ghosts(self.x_p))):
+            return None
+        rule.start()
+        loose, tighten, rtol, P = False, 0, None, P_guess
+        for _ in range(SET_ITS_MAX):
+            if pr.dirty or not pr.bordered:
+                if not sealed_ok and pr.n_flowing() == 0:
+                    return None
+                self._assemble(bordered=True)
+                loose = self.loose_rtol > 0.0 and rule.falling
+                P = self._solve_bordered(self.loose_rtol if loose else rtol)
+            elif loose or tighten:
+                P = self._solve_bordered(rtol)  # confirm (or tighten) from there
+                loose = False
+            self._set_its += 1
+            new, violated = rule.update(pr.active, pr.across(self.p_f), pr.Pc, pr.meniscus)
+            if violated == 0:
+                if loose:
+                    continue
+                Q, scale = self._inlet_flow(P)
+                if abs(Q - q) <= Q_RTOL * max(q, scale):
+                    return P
+                if tighten == BORDER_TIGHTEN:
+                    return None
+                tighten += 1
+                rtol = self._rtol * 0.01**tighten
+                continue
+            tighten, rtol = 0, None
+            pr.set_active(new)
+        raise ConvergenceError("meniscus active set", "cycling", self._set_its,
+                               f"P_inj = {P:.6g} Pa (bordered)")
+
+    def _seed_meniscus(self, P, p_f):
+        """Start a set that no meniscus drains with the one closest to giving way when the
+        invaded pores stand at ``P`` (invasion percolation's pick, on the defending
+        pressures of frame ``p_f``): the bordered system is then regular, and the set
+        iteration corrects the guess. False if there is no meniscus."""
+        pr = self.problem
+        c, n = pr.lat.center(p_f), pr.lat.neighbours(p_f)
+        p_def = np.where(pr.inv_c, n, c[None])
+        drive = np.where(pr.meniscus, P - p_def - pr.Pc, -np.inf)
+        at = np.unravel_index(np.argmax(drive), drive.shape) if drive.size else None
+        mine = (-np.inf, 0) if at is None else (float(drive[at]), -int(pr.throat_id[at]))
+        best, neg_id = self.lat.mpi.allreduce(mine, op=MPI.MAX)
+        if not np.isfinite(best):
+            return False
+        pr.set_active(pr.active | (pr.meniscus & (pr.throat_id == -neg_id)))
+        return True
+
+    def _inlet_flow(self, P):
+        """The flow out of the inlet on the last solve's pressures, and the largest of the
+        terms that cancel in it (MODEL.md section 5's tolerance scale)."""
+        pr = self.problem
+        g_all, q_nb = pr.flow(np.zeros_like(self.p_f), self.p_f)  # sum g, -sum g p_t - S
+        if pr.split_held:
+            g_all, q_nb = g_all + pr.split_held, q_nb - pr.split_held * pr.split_P
+        return P * g_all + q_nb, max(abs(P * g_all), abs(q_nb))
 
     def _solve_phi(self):
         """``phi`` for the converged set, and ``psi = p - P phi`` from the same ``p``."""
@@ -249,7 +362,7 @@ class PressureSolver:
         rule.start()
         loose = False
         for _ in range(SET_ITS_MAX):
-            if pr.dirty:
+            if pr.dirty or pr.bordered:
                 self._assemble()
                 # loose while the violations fall; a stall may be the loose solve's error
                 loose = self.loose_rtol > 0.0 and rule.falling
@@ -304,6 +417,16 @@ class PressureSolver:
         q = self.cfg.q - pr.store_held * pr.store_tau
         self._ksp_its = self._solves = self._set_its = 0
         P = float(P_guess)
+        if self.bordered:
+            P_b = self._converge_bordered(P, q, percolated)
+            if P_b is not None:
+                self.path_solves[0] += 1
+                # psi such that P phi + psi is p: the two-solve path's warm start
+                self.psi.waxpy(-P_b, self.phi, self.x_p)
+                self._P, self._lag_of, self._p_final = P_b, None, self.p_f
+                return pr.result_of(P_b, self.p_f, pr.n_flowing(),
+                                    (self._ksp_its, self._solves, 0, self._set_its))
+        self.path_solves[1] += 1
         Q = float("nan")
         self._converge_set(P)
         newton, converged = 0, False
@@ -331,15 +454,16 @@ class PressureSolver:
             raise ConvergenceError("injection-pressure Newton", "max_it", NEWTON_MAX_IT,
                                    f"P_inj = {P:.6g} Pa, Q = {Q:.6e}, q = {q:.6e}")
         self._P, self._lag_of = P, None
-        return pr.result(P, self.phi_f, self.psi_f, n_active,
-                         (self._ksp_its, self._solves, newton, self._set_its))
+        self._p_final = P * self.phi_f + self.psi_f
+        return pr.result_of(P, self._p_final, n_active,
+                            (self._ksp_its, self._solves, newton, self._set_its))
 
     def lagged(self, new):
         """The last solve's pressures, updated at the pores invaded since (``new``), on the
         current state (see :meth:`PressureProblem.lagged`): ``(PressureResult, relative
         error)``. The first call after a solve starts from that solve's pressures."""
         if self._lag_of is not self._P:
-            self._p_lag, self._lag_of = self._P * self.phi_f + self.psi_f, self._P
+            self._p_lag, self._lag_of = self._p_final, self._P
         res, error, self._p_lag = self.problem.lagged(self._P, self._p_lag, new)
         return res, error
 
