@@ -129,10 +129,14 @@ def split(total, ev, timers):
 
 
 def _matrix_copy(sim):
-    """The pressure matrix and a right-hand side of it (``b_phi``, or with the
-    rate-controlled matrix, whose ``b_phi`` is 0, ``b_psi``), copied, and the step."""
+    """The pressure matrix and a right-hand side of it (``b_inj`` of the bordered system,
+    ``P_inj`` an unknown; else ``b_phi``, or with the rate-controlled matrix, whose
+    ``b_phi`` is 0, ``b_psi``), copied, and the step."""
     pr = sim.pressure.problem
-    b = pr.b_phi if pr.b_phi.norm() > 0 else pr.b_psi
+    if pr.bordered:
+        b = pr.b_inj
+    else:
+        b = pr.b_phi if pr.b_phi.norm() > 0 else pr.b_psi
     return pr.A.duplicate(copy=True), b.copy(), sim.step
 
 

@@ -77,13 +77,21 @@ class StencilMatrix:
         finally:
             ref.destroy()
 
-    def _entries(self, r, c):
+    def _entries(self, maps=None):
         """Rows, columns and value-table positions of the kept entries, extras last (the
-        values are ``concatenate([table.ravel(), extra_vals])``)."""
+        values are ``concatenate([table.ravel(), extra_vals])``); ``maps``: the
+        local-to-global maps of the table's rows and columns (none: one rank, where the
+        ghosted local numbering is the global one)."""
+        n, m = self.cols.shape
+        r = np.broadcast_to(self.rows, (n, m)).ravel()
+        c = self.cols.ravel()
         keep = np.flatnonzero(c >= 0)
-        ne = self.extra[0].size
-        return (r[keep], c[keep], keep,
-                self.extra[0], self.extra[1], c.size + np.arange(ne))
+        r, c = r[keep], c[keep]
+        if maps is not None:
+            r, c = maps[0].apply(r), maps[1].apply(c)
+        er, ec = self.extra
+        return (np.concatenate([r, er]), np.concatenate([c, ec]).astype(PETSc.IntType),
+                np.concatenate([keep, self.cols.size + np.arange(er.size)]))
 
     @staticmethod
     def _csr(row, col, entry, n):
@@ -99,12 +107,8 @@ class StencilMatrix:
         """An ``MPIAIJ`` of the caller's layout whose two blocks share numpy's memory."""
         rmap, cmap = ref.getLGMap()
         (rstart, rend), (cstart, cend) = ref.getOwnershipRange(), ref.getOwnershipRangeColumn()
-        n, m = self.cols.shape
-        r, c, keep, er, ec, ekeep = self._entries(
-            np.broadcast_to(self.rows, (n, m)).ravel(), self.cols.ravel())
-        grow = np.concatenate([rmap.apply(r), er]) - rstart
-        gcol = np.concatenate([cmap.apply(c), ec]).astype(PETSc.IntType)
-        keep = np.concatenate([keep, ekeep])
+        grow, gcol, keep = self._entries((rmap, cmap))
+        grow = grow - rstart
         if grow.size and (grow.min() < 0 or grow.max() >= rend - rstart):
             raise ValueError("StencilMatrix: a row is not owned by this rank")
         diag = (gcol >= cstart) & (gcol < cend)
@@ -118,13 +122,9 @@ class StencilMatrix:
         return mat
 
     def _shared_csr(self, comm, block_size):
-        n, m = self.cols.shape
-        # one rank: the ghosted local numbering is the global one
-        r, c, keep, er, ec, ekeep = self._entries(
-            np.broadcast_to(self.rows, (n, m)).ravel(), self.cols.ravel())
+        n = self.cols.shape[0]
         # perm maps the row-major value table (extras after it) onto the CSR values.
-        self.indptr, self.indices, self.data, self.perm = self._csr(
-            np.concatenate([r, er]), np.concatenate([c, ec]), np.concatenate([keep, ekeep]), n)
+        self.indptr, self.indices, self.data, self.perm = self._csr(*self._entries(), n)
         return PETSc.Mat().createAIJWithArrays(
             size=((n, n), (n, n)), csr=(self.indptr, self.indices, self.data),
             bsize=block_size, comm=comm)

@@ -202,8 +202,8 @@ class PressureProblem:
     # ------------------------------------------------------------------ the linear problem
     def assemble(self, bordered=False):
         """Matrix and the two right-hand sides of ``phi`` (unit ``P_inj``) and ``psi``;
-        ``bordered``: the system with ``P_inj`` an unknown (:mod:`.inlet`) and its
-        right-hand side :attr:`b_inj` (``b_phi`` is then not written)."""
+        ``bordered``: the system with ``P_inj`` an unknown (:mod:`.inlet`) and its one
+        right-hand side :attr:`b_inj` (``b_phi`` and ``b_psi`` are then not written)."""
         # Scaled by g_ref: entries O(1) keep factorizations clear of their zero-pivot test.
         g, kc, kn = self.g / self.g_ref, self.kc[0], self.kn
         cond = self.plain | self.outlet | (self.meniscus & self.active)
@@ -219,8 +219,6 @@ class PressureProblem:
             extra, k0_rhs = self._border_values(table, bordered)
         self._stencil.set_values(table, extra)
 
-        to_inj = np.where(kn == HELD_INJ, gc, 0.0).sum(axis=0)
-        rhs_phi = np.where(free, to_inj, 1.0 * (kc == HELD_INJ))
         # A flowing meniscus is a plain throat (in the matrix) with its source on the
         # right-hand side, signed towards the pore it fills; a stuck one carries 0.
         flowing = self.meniscus & self.active
@@ -233,13 +231,16 @@ class PressureProblem:
                 src = src + self.split_rhs
         rhs_psi = np.where(free, src, np.where(kc == TRAPPED, self.p_trapped, 0.0))
         nx, ny = self.lat.nx, self.lat.ny
-        grid_view(self.b_phi.getArray(), 1, nx, ny)[...] = rhs_phi
-        grid_view(self.b_psi.getArray(), 1, nx, ny)[...] = rhs_psi
         if bordered:
             b = grid_view(self.b_inj.getArray(), 1, nx, ny)
             b[...] = rhs_psi
             if self.inlet.k0_owned:
                 b[self.inlet.k0_local] = k0_rhs
+        else:
+            to_inj = np.where(kn == HELD_INJ, gc, 0.0).sum(axis=0)
+            rhs_phi = np.where(free, to_inj, 1.0 * (kc == HELD_INJ))
+            grid_view(self.b_phi.getArray(), 1, nx, ny)[...] = rhs_phi
+            grid_view(self.b_psi.getArray(), 1, nx, ny)[...] = rhs_psi
         self.bordered = bordered
         self.dirty = False
 
@@ -258,8 +259,7 @@ class PressureProblem:
         if inlet.k0_owned:
             # the flow balance of the four pores, with the held pores' fixed-stress term
             table[inlet.k0_row, 0] = (g.sum() + self.split_held) / self.g_ref
-        q = self.cfg.q - self.store_held * self.store_tau
-        rhs = (q + src.sum() + self.split_held * self.split_P) / self.g_ref
+        rhs = (self.rate() + src.sum() + self.split_held * self.split_P) / self.g_ref
         return couple[inlet.extra_t], rhs
 
     # ------------------------------------------------------------------ from a solution
@@ -271,6 +271,19 @@ class PressureProblem:
     def n_flowing(self):
         """Flowing menisci, counted once on their invaded side whichever rank owns them."""
         return self.lat.mpi.allreduce(int(np.count_nonzero(self.active & self.inv_c)))
+
+    def rate(self):
+        """The flow the inlet's throats carry (m^3/s): ``q``, less the storage the pores
+        held at ``P_inj`` keep for themselves (deformed pores, :meth:`set_storage`)."""
+        return self.cfg.q - self.store_held * self.store_tau
+
+    def rate_flow(self, phi_f, psi_f):
+        """:meth:`flow` with the held pores' fixed-stress term (see :meth:`set_storage`):
+        ``(Q1, Qpsi)`` of the balance ``P Q1 + Qpsi = rate()``."""
+        Q1, Qpsi = self.flow(phi_f, psi_f)
+        if self.split_held:
+            Q1, Qpsi = Q1 + self.split_held, Qpsi - self.split_held * self.split_P
+        return Q1, Qpsi
 
     def flow(self, phi_f, psi_f):
         """``(Q1, Qpsi)``: flow out of the pores held at ``P_inj`` for unit and zero ``P_inj``.

@@ -244,9 +244,10 @@ class PressureSolver:
             return None
         rule.start()
         loose, tighten, rtol, P = False, 0, None, P_guess
-        for _ in range(SET_ITS_MAX):
+        for it in range(SET_ITS_MAX):
             if pr.dirty or not pr.bordered:
-                if not sealed_ok and pr.n_flowing() == 0:
+                # (the first set has just been checked, or seeded)
+                if it > 0 and not sealed_ok and pr.n_flowing() == 0:
                     return None
                 self._assemble(bordered=True)
                 loose = self.loose_rtol > 0.0 and rule.falling
@@ -292,10 +293,8 @@ class PressureSolver:
     def _inlet_flow(self, P):
         """The flow out of the inlet on the last solve's pressures, and the largest of the
         terms that cancel in it (MODEL.md section 5's tolerance scale)."""
-        pr = self.problem
-        g_all, q_nb = pr.flow(np.zeros_like(self.p_f), self.p_f)  # sum g, -sum g p_t - S
-        if pr.split_held:
-            g_all, q_nb = g_all + pr.split_held, q_nb - pr.split_held * pr.split_P
+        # (phi = 0, psi = p: sum g and -sum g p_t - S)
+        g_all, q_nb = self.problem.rate_flow(np.zeros_like(self.p_f), self.p_f)
         return P * g_all + q_nb, max(abs(P * g_all), abs(q_nb))
 
     def _solve_phi(self):
@@ -413,8 +412,7 @@ class PressureSolver:
         pr = self.problem
         if self.storage is not None:
             self.storage.apply(pr)
-        # the pores held at P_inj keep their own storage out of the injection
-        q = self.cfg.q - pr.store_held * pr.store_tau
+        q = pr.rate()  # the pores held at P_inj keep their own storage out of it
         self._ksp_its = self._solves = self._set_its = 0
         P = float(P_guess)
         if self.bordered:
@@ -439,9 +437,7 @@ class PressureSolver:
                 P = pr.seal_pressure(self.phi_f, self.psi_f)
                 self._converge_set(P)
                 continue
-            Q1, Qpsi = pr.flow(self.phi_f, self.psi_f)
-            if pr.split_held:  # the held pores' fixed-stress term (see set_storage)
-                Q1, Qpsi = Q1 + pr.split_held, Qpsi - pr.split_held * pr.split_P
+            Q1, Qpsi = pr.rate_flow(self.phi_f, self.psi_f)
             if Q1 <= 0.0:
                 raise PhysicsError(f"no flow path from the inlet (Q1 = {Q1:.3e})")
             Q = P * Q1 + Qpsi
