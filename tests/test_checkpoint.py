@@ -86,6 +86,10 @@ RESTARTS = {
     "the front rule, staggered": (2, [*SMALL[:-2], "--set", "step_rule=front", "--set",
                                       "front_eps=0.003", "--set", "couple_lag=0.01"],
                                   "restart"),
+    # an iterative preconditioner: the coupling iterations that only drive the solid
+    # (model note 20), and a GAMG hierarchy rebuilt at the restart
+    "gamg, pressures that drive the solid": (2, [*SMALL, "-pressure_pc_type", "gamg"],
+                                             "restart"),
 }
 
 
@@ -103,7 +107,10 @@ def test_a_run_continued_from_its_checkpoint_is_the_uninterrupted_run(name, tmp_
         assert f["summary"].attrs["status"] == "checkpoint"
         assert int(f["checkpoint"].attrs["step"]) == 10
     if how == "restart":
-        run_cli(["--restart", str(part), "--progress", "0"], np=ranks)
+        # the PETSc options are given again, as a user would (each with its value)
+        petsc = [w for i, a in enumerate(case) if a.startswith("-pressure_")
+                 for w in (a, case[i + 1])]
+        run_cli(["--restart", str(part), "--progress", "0", *petsc], np=ranks)
     else:
         code = f"import pnm_petsc\npnm_petsc.resume({str(part)!r}).close()\n"
         script = tmp_path / "resume.py"

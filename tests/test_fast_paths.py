@@ -6,6 +6,8 @@ the lagged preconditioner against one rebuilt at every assembly, and the one-sol
 iteration against the conservation and rate it must keep.
 """
 
+import warnings
+
 import numpy as np
 import pytest
 from petsc4py import PETSc
@@ -117,6 +119,64 @@ def test_loose_solves_while_the_set_settles_give_the_same_answer():
     assert np.max(np.abs(s1.radii.r - s0.radii.r)) <= 1e-7 * s1.cfg.rbar
     # and it did something: fewer CG iterations in all
     assert a["ksp_its"].sum() < b["ksp_its"].sum()
+
+
+def test_pressures_that_only_drive_the_solid_leave_the_fixed_point():
+    # With an iterative preconditioner the coupling iterations the loop will not end on
+    # solve to -pressure_drive_rtol (1e-6) and accept their set there (model note 20); the
+    # loop ends only on an exact solve, under the same test: the same pores in the same
+    # steps, and pressures and radii within the coupling tolerance of the exact loop.
+    # "always": every iteration drives, the safety net alone ends the loop on an exact one.
+    runs = {}
+    for drive in (None, 0.0, "always"):
+        options = {"pressure_pc_type": "gamg"}
+        if drive == 0.0:
+            options["pressure_drive_rtol"] = drive
+        with OptionsScope(options):
+            sim = Simulation(Config.from_dict(dict(Nx=24, Ny=24, lam=0.3, seed=3,
+                                                   max_steps=60, fill_tol=0.0)),
+                             PETSc.COMM_WORLD)
+            if drive == "always":
+                sim.coupler._drives_only = lambda loop, k: True
+            inexact, couple = [], sim.coupler.couple
+
+            def checked(state, couple=couple, inexact=inexact):
+                out = couple(state)
+                inexact.append(not out[0].exact)  # what the step is filled with
+                return out
+
+            sim.coupler.couple = checked
+            sim.run()
+        runs[drive] = (sim, {k: np.asarray(v) for k, v in sim.record.series.items()},
+                       sim.pressure.drive_rtol, any(inexact))
+    (s0, b, rtol_b, _) = runs[0.0]
+    assert rtol_b == 0.0
+    for drive in (None, "always"):
+        s1, a, rtol_a, inexact_a = runs[drive]
+        assert rtol_a == 1e-6
+        assert not inexact_a  # no step was filled with a pressure solved only to drive
+        np.testing.assert_array_equal(s1.state.kind, s0.state.kind)
+        np.testing.assert_array_equal(a["n_invaded"], b["n_invaded"])
+        np.testing.assert_allclose(a["P_inj"], b["P_inj"], rtol=1e-7)
+        np.testing.assert_allclose(a["t"], b["t"], rtol=1e-8)
+        assert np.max(np.abs(s1.radii.r - s0.radii.r)) <= s1.cfg.couple_rtol * s1.cfg.rbar
+    # and it did something: fewer CG iterations in all
+    assert runs[None][1]["ksp_its"].sum() < 0.9 * b["ksp_its"].sum()
+
+
+def test_a_loop_at_couple_max_it_fills_with_exact_pressures():
+    # One iteration, the loop never converges: its pressures were solved to drive the
+    # solid, and the step is filled with an exact solve on the same radii (model note 20).
+    with OptionsScope({"pressure_pc_type": "gamg"}), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # couple_max_it's warning
+        sim = Simulation(Config.from_dict(dict(Nx=12, Ny=12, lam=0.3, seed=3, max_steps=8,
+                                               couple_max_it=1, couple_newton=False)),
+                         PETSc.COMM_WORLD)
+        results, couple = [], sim.coupler.couple
+        sim.coupler.couple = lambda state: results.append(couple(state)) or results[-1]
+        sim.run()
+    assert sim.pressure.drive_rtol > 0 and sim.record.couple_maxed == 8
+    assert all(res.exact for res, *_ in results)
 
 
 def test_active_set_settles_where_all_at_once_updates_cycle():

@@ -37,6 +37,10 @@ SET_FLIPS = 4
 
 _CONVERGED, _FALL_BACK = "converged", "fall back"
 
+#: A coupling iteration after one solid solve only drives the next while that solve moved
+#: the radii by at least this many ``couple_rtol`` (model note 20).
+DRIVE_FAR = 100.0
+
 
 def predicted_change(change, dp_before, dp_now):
     """Radius change a mechanics solve would make, from the last one and the pressures.
@@ -77,6 +81,8 @@ class _Loop:
     p_last: np.ndarray | None = None
     dp_last: float | None = None
     change: float | None = None
+    change_before: float | None = None  # the change of the solid solve before that
+    exact_next: bool = False  # the loop would have ended on an inexact solve
     x: np.ndarray | None = None  # the iterate whose radii the next pressure sees
     g_eq: np.ndarray | None = None  # the equilibrium to fall back to from a mixed x
     open_before: np.ndarray | None = None
@@ -163,7 +169,8 @@ class Coupler:
             loop.accel = Anderson(cfg.couple_anderson, self.mpi)
         for k in range(1, cfg.couple_max_it + 1):
             self.pressure.set_radii(self.radii.vec)
-            res = self.pressure.solve(state.P_inj, state.percolated)
+            res = self.pressure.solve(state.P_inj, state.percolated,
+                                      drive=self._drives_only(loop, k))
             state.P_inj = res.P_inj
             loop.ksp += res.ksp_its
             if self.pressure.storage is not None:  # deformed pores: the step's length
@@ -171,6 +178,10 @@ class Coupler:
             if self.solid is None:
                 return res, k, loop.ksp, loop.snes
             outcome = self._iterate(loop, res, k)
+            if outcome is _CONVERGED and not res.exact:
+                # the test passed on pressures solved to drive the solid only: one more
+                # iteration, exact, ends the loop under the same test (model note 20)
+                loop.exact_next, outcome = True, None
             if outcome is _CONVERGED:
                 return res, k, loop.ksp, loop.snes
             if outcome is _FALL_BACK:
@@ -220,7 +231,7 @@ class Coupler:
             # physical limit; the coupled Newton, whose trials are checked, takes the step.
             self.solid.u.setArray(loop.u_before)
             return _FALL_BACK
-        before = loop.change
+        before = loop.change_before = loop.change
         loop.change = self.mpi.allreduce(
             float(np.max(np.abs(r_new - self.radii.r), initial=0.0)), op=MPI.MAX) / cfg.rbar
         if self.pressure.storage is not None and before is not None and loop.change > before:
@@ -240,6 +251,28 @@ class Coupler:
         self._relax_if_stuck(loop, stuck, k)
         self._next_iterate(loop, k)
         return None
+
+    def _drives_only(self, loop, k):
+        """Whether the pressures of iteration ``k`` only drive the solid (solved to
+        ``-pressure_drive_rtol``, docs/model-notes.md note 20): not where the loop may end
+        on them. The loop is expected to end on iteration ``k`` once the change its solid
+        solve would make, estimated from the loop's rate (``c_(k-1)^2 / c_(k-2)``, as the
+        iteration contracts), is below ``couple_rtol``; with one change known, while it is
+        above ``DRIVE_FAR couple_rtol`` (a step's first solid solve moves the radii by far
+        more than the tolerance). Never with deformed pores, mixing, relaxation or the
+        staggered step, whose first iteration may end the loop."""
+        cfg = self.cfg
+        if (self.solid is None or loop.exact_next or self.pressure.storage is not None
+                or loop.accel is not None or loop.omega != 1.0
+                or (k == 1 and cfg.couple_lag > 0.0)):
+            return False
+        if k == 1:
+            return True
+        if loop.change is None:
+            return False
+        if loop.change_before is None or loop.change_before <= 0.0:
+            return loop.change >= DRIVE_FAR * cfg.couple_rtol
+        return loop.change * loop.change / loop.change_before >= cfg.couple_rtol
 
     def _extrapolated(self, loop, res, set_changed):
         """Whether the confirming mechanics solve can be skipped (model note 9)."""
@@ -369,6 +402,11 @@ class Coupler:
         if self.mpi.rank == 0:
             warnings.warn(messages.loop_at_max_it(state.step, cfg.couple_max_it, loop.change,
                                                   loop.accel, newton), stacklevel=3)
+        if not res.exact:  # the step is filled with exact pressures (model note 20)
+            self.pressure.set_radii(self.radii.vec)
+            res = self.pressure.solve(state.P_inj, state.percolated)
+            state.P_inj = res.P_inj
+            loop.ksp += res.ksp_its
         return res, cfg.couple_max_it, loop.ksp, loop.snes
 
     def _coupled_newton(self, state, loop):

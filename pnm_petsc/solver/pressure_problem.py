@@ -54,6 +54,9 @@ class PressureResult:
     set_its: int
     v_num: float  # sum |q| v over throats carrying invading fluid (global, for Ca)
     v_den: float  # sum |q| over the same throats (global)
+    #: False for a solve the coupling loop asked only to drive the solid (its set held on a
+    #: solve at the looser ``drive_rtol``, its flow balance not tested: issue #27 item 2)
+    exact: bool = True
 
 
 class PressureProblem:

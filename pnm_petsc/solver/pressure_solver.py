@@ -64,6 +64,12 @@ PC_LAG_BUDGET_AMG = 20
 #: 1024 x 1024 (8 steps) 152.4 -> 149.3 s.
 LOOSE_RTOL = 1e-4
 
+#: Tolerance of the solves of a coupling iteration whose pressures only drive the solid
+#: (``-pressure_drive_rtol``, docs/model-notes.md note 20): the set is accepted once it
+#: holds on such a solve, with no confirming solve and no flow-balance test; the loop ends
+#: only on an exact one.
+DRIVE_RTOL = 1e-6
+
 SET_ITS_MAX = 2000
 Q_RTOL = 1e-10  # flow-rate tolerance (MODEL.md section 5)
 NEWTON_MAX_IT = 100
@@ -122,6 +128,13 @@ class PressureSolver:
         self._rtol = self.ksp.getTolerances()[0]  # the KSP's own (its options read)
         if self.loose_rtol <= self._rtol:
             self.loose_rtol = 0.0  # no looser than every solve: nothing to gain
+        #: ``-pressure_drive_rtol r``: the tolerance of the pressures that only drive the
+        #: solid (:meth:`solve`'s ``drive``; 0: every solve exact). Bordered path only; by
+        #: default with an iterative preconditioner (a factor's solves take a few
+        #: iterations whatever the tolerance: 80 x 80 ran no faster with it).
+        self.drive_rtol = opts.getReal("drive_rtol", 0.0 if direct else DRIVE_RTOL)
+        if self.drive_rtol <= self._rtol or not self.bordered:
+            self.drive_rtol = 0.0
         self.set_rule = MeniscusSet(self.lat.mpi, problem.throat_id)
 
     def _make_ksp(self):
@@ -227,13 +240,17 @@ class PressureSolver:
         self._p_at = P
         return P
 
-    def _converge_bordered(self, P_guess, q, percolated):
+    def _converge_bordered(self, P_guess, q, percolated, drive=False):
         """The flowing set and ``P_inj`` at the rate ``q`` by bordered solves (one a set
         iteration, loose ones as in :meth:`_converge_set`), until the set holds on a full
         solve and the inlet's flow balance meets MODEL.md's tolerance. Returns ``P_inj``,
         or None where this path cannot go on: a set with no flowing meniscus in a cluster
         that does not percolate makes the system singular (sealed, the two-solve path's
-        case), or the balance stays outside its tolerance."""
+        case), or the balance stays outside its tolerance.
+
+        With ``drive`` (and ``drive_rtol > 0``) the solves stop at ``drive_rtol`` (or the
+        looser ``loose_rtol`` while the set settles) and the set is accepted once it holds
+        on one no looser than ``drive_rtol``: no full solve, no flow-balance test."""
         pr, rule = self.problem, self.set_rule
         sealed_ok = percolated or pr.split_held > 0
         # the warm start: the last pressures at this P_inj, k0 carrying it (a function of
@@ -243,14 +260,15 @@ class PressureSolver:
                 and not self._seed_meniscus(P_guess, self.lat.pore_ghosts(self.x_p))):
             return None
         rule.start()
-        loose, tighten, rtol, P = False, 0, None, P_guess
+        accept = self.drive_rtol if drive and self.drive_rtol > 0.0 else None
+        loose, tighten, rtol, P = False, 0, accept, P_guess
         for it in range(SET_ITS_MAX):
             if pr.dirty or not pr.bordered:
                 # (the first set has just been checked, or seeded)
                 if it > 0 and not sealed_ok and pr.n_flowing() == 0:
                     return None
                 self._assemble(bordered=True)
-                loose = self.loose_rtol > 0.0 and rule.falling
+                loose = self.loose_rtol > max(rtol or 0.0, self._rtol) and rule.falling
                 P = self._solve_bordered(self.loose_rtol if loose else rtol)
             elif loose or tighten:
                 P = self._solve_bordered(rtol)  # confirm (or tighten) from there
@@ -260,6 +278,8 @@ class PressureSolver:
             if violated == 0:
                 if loose:
                     continue
+                if accept is not None:
+                    return P  # drives the solid only: the loop ends on an exact solve
                 Q, scale = self._inlet_flow(P)
                 if abs(Q - q) <= Q_RTOL * max(q, scale):
                     return P
@@ -268,7 +288,7 @@ class PressureSolver:
                 tighten += 1
                 rtol = self._rtol * 0.01**tighten
                 continue
-            tighten, rtol = 0, None
+            tighten, rtol = 0, accept
             pr.set_active(new)
         raise ConvergenceError("meniscus active set", "cycling", self._set_its,
                                f"P_inj = {P:.6g} Pa (bordered)")
@@ -388,7 +408,7 @@ class PressureSolver:
             self._solve_phi()
 
     # ------------------------------------------------------------------ the solve
-    def solve(self, P_guess, percolated=False):
+    def solve(self, P_guess, percolated=False, drive=False):
         """Pressures at the injection rate ``q`` for the current state and radii.
 
         Parameters
@@ -397,6 +417,11 @@ class PressureSolver:
             Starting injection pressure (the previous solve's).
         percolated : bool
             Whether an invaded pore touches the outlet (then the cluster is never sealed).
+        drive : bool, optional
+            The pressures only drive the solid (a coupling iteration the loop will not end
+            on): on the bordered path the solves stop at ``drive_rtol`` and the result is
+            marked ``exact = False`` (docs/model-notes.md note 20). The two-solve path is
+            always exact.
 
         Returns
         -------
@@ -416,14 +441,17 @@ class PressureSolver:
         self._ksp_its = self._solves = self._set_its = 0
         P = float(P_guess)
         if self.bordered:
-            P_b = self._converge_bordered(P, q, percolated)
+            drive = drive and self.drive_rtol > 0.0
+            P_b = self._converge_bordered(P, q, percolated, drive)
             if P_b is not None:
                 self.path_solves[0] += 1
                 # psi such that P phi + psi is p: the two-solve path's warm start
                 self.psi.waxpy(-P_b, self.phi, self.x_p)
                 self._P, self._lag_of, self._p_final = P_b, None, self.p_f
-                return pr.result_of(P_b, self.p_f, pr.n_flowing(),
-                                    (self._ksp_its, self._solves, 0, self._set_its))
+                res = pr.result_of(P_b, self.p_f, pr.n_flowing(),
+                                   (self._ksp_its, self._solves, 0, self._set_its))
+                res.exact = not drive
+                return res
         self.path_solves[1] += 1
         Q = float("nan")
         self._converge_set(P)
