@@ -56,10 +56,10 @@ def main(argv):
     if sim.solid is not None:
         inner_solid = sim.solid.solve
 
-        def timed_solid():
+        def timed_solid(*args, **kwargs):
             t = time.perf_counter()
             try:
-                return inner_solid()
+                return inner_solid(*args, **kwargs)
             finally:
                 solid["s"] += time.perf_counter() - t
                 solid["lin"] += sim.solid.snes.getLinearSolveIterations()

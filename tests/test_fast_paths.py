@@ -123,9 +123,10 @@ def test_loose_solves_while_the_set_settles_give_the_same_answer():
 
 def test_pressures_that_only_drive_the_solid_leave_the_fixed_point():
     # With an iterative preconditioner the coupling iterations the loop will not end on
-    # solve to -pressure_drive_rtol (1e-6) and accept their set there (model note 20); the
-    # loop ends only on an exact solve, under the same test: the same pores in the same
-    # steps, and pressures and radii within the coupling tolerance of the exact loop.
+    # solve to -pressure_drive_rtol (1e-6) and accept their set there, and the first
+    # iteration's solid solve stops at -mech_drive_rtol (model note 20); the loop ends
+    # only on exact solves, under the same test: the same pores in the same steps, and
+    # pressures and radii within the coupling tolerance of the exact loop.
     # "always": every iteration drives, the safety net alone ends the loop on an exact one.
     runs = {}
     for drive in (None, 0.0, "always"):
@@ -160,8 +161,10 @@ def test_pressures_that_only_drive_the_solid_leave_the_fixed_point():
         np.testing.assert_allclose(a["P_inj"], b["P_inj"], rtol=1e-7)
         np.testing.assert_allclose(a["t"], b["t"], rtol=1e-8)
         assert np.max(np.abs(s1.radii.r - s0.radii.r)) <= s1.cfg.couple_rtol * s1.cfg.rbar
-    # and it did something: fewer CG iterations in all
+    # and it did something: fewer CG iterations in all, and fewer Newton iterations of
+    # the solid (the first iteration's solid solve drives too, to -mech_drive_rtol)
     assert runs[None][1]["ksp_its"].sum() < 0.9 * b["ksp_its"].sum()
+    assert runs[None][1]["snes_its"].sum() < b["snes_its"].sum()
 
 
 def test_a_loop_at_couple_max_it_fills_with_exact_pressures():

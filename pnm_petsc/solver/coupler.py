@@ -204,7 +204,9 @@ class Coupler:
         self.solid.problem.set_pressure(self.radii.lat.pore_values_ghosts(res.p, box=True))
         loop.u_before = self.solid.u.getArray(readonly=True).copy()  # for cycle_diagnosis
         try:
-            loop.snes += self.solid.solve()
+            # the first iteration's radii only drive the next pressure (and the loop's
+            # next solid solve is exact), where its pressure drove (model note 20)
+            loop.snes += self.solid.solve(drive=k == 1 and not res.exact)
         except ConvergenceError as exc:
             if loop.g_eq is None and cfg.couple_newton:
                 # No equilibrium of the solid under these pressures (a particle both of

@@ -28,6 +28,10 @@ from .options import (
 #: Extra GMRES iterations (over the count right after a rebuild) that the lagged factor of
 #: the Mindlin solid may cost before it is rebuilt at the next Jacobian.
 PC_LAG_BUDGET = 20
+#: Relative force residual at which a solve whose radii only drive the next pressure solve
+#: of the loop stops (``-mech_drive_rtol``, docs/model-notes.md note 20): the loop's next
+#: solid solve, from there, is exact.
+DRIVE_RTOL = 1e-5
 #: Force residual (relative to F(h0)) down to which backtracking on the energy leads,
 #: before Newton goes on with backtracking on |F| (below it, energy differences are
 #: round-off).
@@ -96,6 +100,8 @@ class SolidSolver:
         self.energy_atol = ENERGY_ATOL
         # Lagged preconditioner of the Mindlin solid (see _jacobian).
         self.lag = LagBudget(PETSc.Options("mech_").getInt("pc_lag_budget", PC_LAG_BUDGET))
+        #: ``-mech_drive_rtol r``: :meth:`solve`'s ``drive`` tolerance (0: always exact)
+        self.drive_rtol = PETSc.Options("mech_").getReal("drive_rtol", DRIVE_RTOL)
         self._lin_pending, self._fresh = False, True
 
     def _mindlin_krylov(self, ksp):
@@ -151,8 +157,13 @@ class SolidSolver:
         self.lag.refresh()
 
     # ------------------------------------------------------------------ the solve
-    def solve(self):
+    def solve(self, drive=False):
         """Newton from the current displacement (warm start); raise on failure.
+
+        With ``drive`` (the coupling loop's first iteration, whose radii only drive the
+        next pressure solve, docs/model-notes.md note 20) Newton stops once the force
+        residual has fallen by ``-mech_drive_rtol`` (1e-5); the loop's next solve, from
+        there, is exact.
 
         Returns
         -------
@@ -164,6 +175,17 @@ class SolidSolver:
         ConvergenceError
             With the converged reason, the iterations and where the residual is largest.
         """
+        if drive and self.drive_rtol > 0.0:
+            tol = self.snes.getTolerances()
+            self.snes.setTolerances(rtol=max(self.drive_rtol, tol[0]))
+            try:
+                return self._solve()
+            finally:
+                self.snes.setTolerances(rtol=tol[0])
+        return self._solve()
+
+    def _solve(self):
+        """:meth:`solve` at the SNES's tolerances."""
         u0 = self.u.copy() if self.mindlin else None
         self.snes.solve(None, self.u)
         self._release_defaults()  # the first solve has read them (a no-op after)
