@@ -168,10 +168,7 @@ class Coupler:
         if cfg.couple_anderson and self.solid is not None:
             loop.accel = Anderson(cfg.couple_anderson, self.mpi)
         for k in range(1, cfg.couple_max_it + 1):
-            self.pressure.set_radii(self.radii.vec)
-            res = self.pressure.solve(state.P_inj, state.percolated,
-                                      drive=self._drives_only(loop, k))
-            state.P_inj = res.P_inj
+            res = self._pressure(state, drive=self._drives_only(loop, k))
             loop.ksp += res.ksp_its
             if self.pressure.storage is not None:  # deformed pores: the step's length
                 self.pressure.storage.expect(res)
@@ -253,6 +250,13 @@ class Coupler:
         self._relax_if_stuck(loop, stuck, k)
         self._next_iterate(loop, k)
         return None
+
+    def _pressure(self, state, drive=False):
+        """The pressure solve on the current radii; ``state.P_inj`` follows it."""
+        self.pressure.set_radii(self.radii.vec)
+        res = self.pressure.solve(state.P_inj, state.percolated, drive=drive)
+        state.P_inj = res.P_inj
+        return res
 
     def _drives_only(self, loop, k):
         """Whether the pressures of iteration ``k`` only drive the solid (solved to
@@ -405,9 +409,7 @@ class Coupler:
             warnings.warn(messages.loop_at_max_it(state.step, cfg.couple_max_it, loop.change,
                                                   loop.accel, newton), stacklevel=3)
         if not res.exact:  # the step is filled with exact pressures (model note 20)
-            self.pressure.set_radii(self.radii.vec)
-            res = self.pressure.solve(state.P_inj, state.percolated)
-            state.P_inj = res.P_inj
+            res = self._pressure(state)
             loop.ksp += res.ksp_its
         return res, cfg.couple_max_it, loop.ksp, loop.snes
 
@@ -433,10 +435,7 @@ class Coupler:
             solid.force[...] = f_loop
             why_not = messages.newton_failed(exc, cn.reached, cn.set_changes)
             self.radii.follow(solid)  # back to the solid's last equilibrium
-            self.pressure.set_radii(self.radii.vec)
-            res = self.pressure.solve(state.P_inj, state.percolated)
-            state.P_inj = res.P_inj
-            return False, res, 0, why_not
+            return False, self._pressure(state), 0, why_not
         state.P_inj = cn.P_inj
         self.record.couple_newton += 1
         self.record.couple_snapped += cn.snapped

@@ -21,6 +21,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from ..model.physics import meniscus_source
+from .state import inlet_pores
 
 #: Directions of a pore's throats in the (4, nx, ny) arrays, and the opposite of each.
 W, E, S, N = range(4)
@@ -41,9 +42,8 @@ class InletNode:
     """
 
     def __init__(self, lattice, cfg):
-        cx, cy = cfg.Nx // 2, cfg.Ny // 2
-        #: the inlet pores (natural i, j), ``k0`` first (as :class:`~.state.InvasionState`)
-        self.pores = [(cx - 1, cy - 1), (cx, cy - 1), (cx - 1, cy), (cx, cy)]
+        #: the inlet pores (natural i, j), ``k0`` first
+        self.pores = inlet_pores(cfg.Nx, cfg.Ny)
         inlet = set(self.pores)
         #: the 8 throats out of the inlet: (inlet pore index, direction, neighbour (i, j))
         self.throats = []

@@ -210,13 +210,7 @@ class PressureSolver:
         self.b_p.waxpy(P, pr.b_phi, pr.b_psi)
         if warm:
             self.x_p.waxpy(P, self.phi, self.psi)  # the last solution, as the warm start
-        if rtol is not None:
-            self.ksp.setTolerances(rtol=rtol)
-        try:
-            self._ksp_solve(self.b_p, self.x_p, "p")
-        finally:
-            if rtol is not None:
-                self.ksp.setTolerances(rtol=self._rtol)
+        self._ksp_solve(self.b_p, self.x_p, "p", rtol)
         self.p_f = self.lat.pore_ghosts(self.x_p)
         self._p_at = P
 
@@ -226,13 +220,7 @@ class PressureSolver:
         inlet = self.problem.inlet
         own = (self.lat.nx, self.lat.ny)
         inlet.sibling_values(grid_view(self.x_p.getArray(), 1, *own), 0.0)  # identity rows
-        if rtol is not None:
-            self.ksp.setTolerances(rtol=rtol)
-        try:
-            self._ksp_solve(self.problem.b_inj, self.x_p, "bordered p")
-        finally:
-            if rtol is not None:
-                self.ksp.setTolerances(rtol=self._rtol)
+        self._ksp_solve(self.problem.b_inj, self.x_p, "bordered p", rtol)
         x = grid_view(self.x_p.getArray(), 1, *own)
         P = self.lat.mpi.allreduce(float(x[inlet.k0_local]) if inlet.k0_owned else 0.0)
         inlet.sibling_values(x, P)
@@ -240,7 +228,7 @@ class PressureSolver:
         self._p_at = P
         return P
 
-    def _converge_bordered(self, P_guess, q, percolated, drive=False):
+    def _converge_bordered(self, P_guess, q, percolated, accept=None):
         """The flowing set and ``P_inj`` at the rate ``q`` by bordered solves (one a set
         iteration, loose ones as in :meth:`_converge_set`), until the set holds on a full
         solve and the inlet's flow balance meets MODEL.md's tolerance. Returns ``P_inj``,
@@ -248,9 +236,10 @@ class PressureSolver:
         that does not percolate makes the system singular (sealed, the two-solve path's
         case), or the balance stays outside its tolerance.
 
-        With ``drive`` (and ``drive_rtol > 0``) the solves stop at ``drive_rtol`` (or the
-        looser ``loose_rtol`` while the set settles) and the set is accepted once it holds
-        on one no looser than ``drive_rtol``: no full solve, no flow-balance test."""
+        With ``accept`` (the pressures only drive the solid: ``drive_rtol``) the solves stop
+        there (or at the looser ``loose_rtol`` while the set settles) and the set is
+        accepted once it holds on one no looser than ``accept``: no full solve, no
+        flow-balance test."""
         pr, rule = self.problem, self.set_rule
         sealed_ok = percolated or pr.split_held > 0
         # the warm start: the last pressures at this P_inj, k0 carrying it (a function of
@@ -260,7 +249,6 @@ class PressureSolver:
                 and not self._seed_meniscus(P_guess, self.lat.pore_ghosts(self.x_p))):
             return None
         rule.start()
-        accept = self.drive_rtol if drive and self.drive_rtol > 0.0 else None
         loose, tighten, rtol, P = False, 0, accept, P_guess
         for it in range(SET_ITS_MAX):
             if pr.dirty or not pr.bordered:
@@ -325,40 +313,45 @@ class PressureSolver:
         self.psi_f = self.lat.pore_ghosts(self.psi)
         self._phi_current = True
 
-    def _ksp_solve(self, b, x, name):
-        """One CG solve with the preconditioner lagged across assemblies.
+    def _ksp_solve(self, b, x, name, rtol=None):
+        """One CG solve with the preconditioner lagged across assemblies (to ``rtol`` if
+        given, else the KSP's own).
 
         Between assemblies only a few throats change, so the factor (or AMG hierarchy) of an
         earlier matrix stays a good preconditioner; it is rebuilt once the iterations it
         lost since its last build exceed the lag budget (or when it fails).
         """
-        if b.norm(PETSc.NormType.INFINITY) == 0.0:
-            x.set(0.0)
-            return
-        pc = self.ksp.getPC()
-        fresh = self.lag.take()
-        pc.setReusePreconditioner(not fresh)
-        self.ksp.solve(b, x)
-        self._release_defaults()  # the first solve has read them (a no-op after)
-        reason = self.ksp.getConvergedReason()
-        n = its = self.ksp.getIterationNumber()
-        if reason < 0 and not fresh:
-            # A lagged preconditioner gave up: rebuild it and solve again.
-            pc.setReusePreconditioner(False)
-            fresh = True
+        self.ksp.setTolerances(rtol=self._rtol if rtol is None else rtol)
+        try:
+            if b.norm(PETSc.NormType.INFINITY) == 0.0:
+                x.set(0.0)
+                return
+            pc = self.ksp.getPC()
+            fresh = self.lag.take()
+            pc.setReusePreconditioner(not fresh)
             self.ksp.solve(b, x)
+            self._release_defaults()  # the first solve has read them (a no-op after)
             reason = self.ksp.getConvergedReason()
-            n = self.ksp.getIterationNumber()
-            its += n
-        pc.setReusePreconditioner(True)
-        self._ksp_its += its
-        self._solves += 1
-        if reason < 0:
-            if fresh:
-                self.lag.refresh()  # as before this solve: the next one builds it again
-            raise ConvergenceError("pressure KSP", reason, n,
-                                   f"{name} solve, residual {self.ksp.getResidualNorm():.3e}")
-        self.lag.record(n, fresh)
+            n = its = self.ksp.getIterationNumber()
+            if reason < 0 and not fresh:
+                # A lagged preconditioner gave up: rebuild it and solve again.
+                pc.setReusePreconditioner(False)
+                fresh = True
+                self.ksp.solve(b, x)
+                reason = self.ksp.getConvergedReason()
+                n = self.ksp.getIterationNumber()
+                its += n
+            pc.setReusePreconditioner(True)
+            self._ksp_its += its
+            self._solves += 1
+            if reason < 0:
+                if fresh:
+                    self.lag.refresh()  # as before this solve: the next one builds it again
+                raise ConvergenceError("pressure KSP", reason, n,
+                                       f"{name} solve, residual {self.ksp.getResidualNorm():.3e}")
+            self.lag.record(n, fresh)
+        finally:
+            self.ksp.setTolerances(rtol=self._rtol)
 
     # ------------------------------------------------------------------ the set
     def _converge_set(self, P):
@@ -442,7 +435,8 @@ class PressureSolver:
         P = float(P_guess)
         if self.bordered:
             drive = drive and self.drive_rtol > 0.0
-            P_b = self._converge_bordered(P, q, percolated, drive)
+            P_b = self._converge_bordered(P, q, percolated,
+                                          self.drive_rtol if drive else None)
             if P_b is not None:
                 self.path_solves[0] += 1
                 # psi such that P phi + psi is p: the two-solve path's warm start

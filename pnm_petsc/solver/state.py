@@ -24,6 +24,13 @@ FIELDS = (("kind", np.int8), ("s", np.float64), ("p", np.float64),
           ("p_trapped", np.float64), ("t_invaded", np.float64))
 
 
+def inlet_pores(Nx, Ny):
+    """The four inlet pores at the centre (MODEL.md section 4), natural ``(i, j)``, the
+    south-west one first."""
+    cx, cy = Nx // 2, Ny // 2
+    return [(cx - 1, cy - 1), (cx, cy - 1), (cx - 1, cy), (cx, cy)]
+
+
 class InvasionState:
     """Saturations, pore kinds and the clock of one run, on this rank's block.
 
@@ -53,8 +60,9 @@ class InvasionState:
     def __init__(self, lattice, cfg):
         self.lat, self.cfg = lattice, cfg
         nx, ny = lattice.nx, lattice.ny
-        cx, cy = cfg.Nx // 2, cfg.Ny // 2
-        self.inlet = (np.abs(lattice.I - cx + 0.5) < 1) & (np.abs(lattice.J - cy + 0.5) < 1)
+        (i0, j0), (i1, j1) = inlet_pores(cfg.Nx, cfg.Ny)[::3]
+        self.inlet = ((lattice.I >= i0) & (lattice.I <= i1)
+                      & (lattice.J >= j0) & (lattice.J <= j1))
         self.kind = np.where(self.inlet, HELD_INJ, FREE).astype(np.int8)
         self.s = np.where(self.inlet, 1.0, 0.0)
         self.p = np.zeros((nx, ny))
@@ -150,4 +158,4 @@ class InvasionState:
 
 
 __all__ = ["FREE", "FREE_INVADED", "HELD_INJ", "HELD_ZERO", "OUTSIDE", "TRAPPED",
-           "InvasionState"]
+           "InvasionState", "inlet_pores"]
